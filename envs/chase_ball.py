@@ -1,0 +1,341 @@
+"""Chase-ball: a kinematic legged soccer robot that must get behind the ball.
+
+Spec sheet (SPEC §5, §9; all lengths in cm, times in s, angles in rad)
+---------------------------------------------------------------------
+Pitch       300 x 200 cm, origin at a corner, y up, heading counter-clockwise
+            positive (LEFT = positive angle). Ball at (120, 125), goal centre at
+            (300, 125). The robot is clipped to the pitch; the ball does not move.
+Action      ``step`` takes an integer command index in [0, 6), or a float vector
+            of length ``action_size`` = 6 read as command preferences (argmax;
+            NaN counts as -inf, so a non-finite vector never crashes: an all-NaN
+            vector selects command 0). Integer indices outside [0, 6) are clipped.
+            Commands (speed cm/s, turn rate):
+              0 MOVE_FORWARD (20, 0)        1 LEFT_FORWARD  (15, +20 deg/s)
+              2 RIGHT_FORWARD (15, -20 deg/s) 3 LEFT_TURN   (0, +45 deg/s)
+              4 RIGHT_TURN   (0, -45 deg/s)   5 STOP        (0, 0)
+            applied for one control step of dt = 0.2 s (unicycle, midpoint heading).
+Motion      Gaussian noise: speed x (1 + 0.1 n), heading + 2 deg n per step
+            while moving (a STOPped robot does not drift).
+Observation f32[3] = (d, theta_b, theta_g): distance to the ball, angle to the
+            ball and angle to the goal, relative to the heading, wrapped to
+            (-pi, pi]. Sensing noise: d x (1 + 0.05 n), angles + 3 deg n.
+Camera      (``camera`` param, on by default) the robot sees the ball (d and
+            theta_b) and the goal (theta_g) only inside a +-28 deg horizontal
+            field of view (a Sony AIBO's camera). Out of view the input holds the
+            last seen reading, re-read each step with noise whose std grows as
+            sigma x (1 + g x steps-since-seen), g = ``memory_noise_growth``. At
+            reset the memory holds the true value plus sensing noise. With the
+            camera off every input is always seen.
+Reward      potential-based: r = Phi(s') - Phi(s) with
+            Phi = -|p - p*| / 100 cm - 0.5 |theta_b| / pi, computed on the true
+            state, where p* = ball - 25 cm * u and u points from ball to goal;
+            plus ``success_bonus`` (1) on success.
+Termination the true distance d < d_near (20 cm) ends the trial (terminal). The
+            trial is a *success* ("behind the ball") if then |theta_b| < 20 deg
+            and |wrap(theta_g - theta_b)| < 25 deg. The time limit
+            (``max_steps`` = 100 steps) is a truncation, not a termination.
+Payoff      normalised trial payoff in [0, 1]: success -> 1 - 0.5 t / max_steps;
+            failure -> 0.5 clip(1 - D_end / D_0, 0, 1), D the distance to p*.
+Start       the paper's two test poses (x cm, y cm, heading): A = (50, 110, -30 deg)
+            needs about 42 deg of left turn, B = (30, 140, 40 deg) about 50 deg of
+            right turn. ``reset`` picks one of them at random (``start="paper"``)
+            or a uniform random pose in the left part of the pitch
+            (``start="random"``); ``reset_to`` starts from a given pose.
+
+Termination and payoff use the true state (the paper's overhead camera); only
+the learner's inputs go through the camera model. Every number above is a leaf
+of :class:`EnvParams`, so a batch of environments can differ in any of them.
+
+The functional core (``reset_to``, ``step_command``, ``step_velocity``,
+``payoff``) is pure and takes its noise as an explicit ``f32[NOISE_SIZE]`` vector
+of standard normals, so a trainer can draw a whole trial's noise at once. The
+:class:`ChaseBall` brax ``Env`` wraps it with default params and keeps its noise
+key in ``state.info["rng"]``.
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from brax.envs import base as brax_base
+from flax import struct
+
+COMMANDS = ("MOVE_FORWARD", "LEFT_FORWARD", "RIGHT_FORWARD", "LEFT_TURN", "RIGHT_TURN", "STOP")
+NUM_COMMANDS = len(COMMANDS)
+OBS_NAMES = ("distance", "ball_angle", "goal_angle")
+NOISE_SIZE = 5  # standard normals per step: speed, heading, d, theta_b, theta_g
+PAPER_POSES = ((50.0, 110.0, math.radians(-30.0)), (30.0, 140.0, math.radians(40.0)))
+
+
+@struct.dataclass
+class EnvParams:
+    """Numbers of the chase-ball world (cm, s, rad). Every field may be batched."""
+
+    field_width: float = 300.0
+    field_height: float = 200.0
+    ball_x: float = 120.0
+    ball_y: float = 125.0
+    goal_x: float = 300.0
+    goal_y: float = 125.0
+    dt: float = 0.2
+    v_forward: float = 20.0
+    v_diagonal: float = 15.0
+    w_diagonal: float = math.radians(20.0)
+    w_turn: float = math.radians(45.0)
+    motion_noise: float = 0.1            # fraction of speed (std)
+    heading_noise: float = math.radians(2.0)  # rad per moving step (std)
+    sense_noise_d: float = 0.05          # fraction of distance (std)
+    sense_noise_angle: float = math.radians(3.0)
+    camera: bool = True                  # field-of-view model on/off
+    fov: float = math.radians(28.0)      # half-angle of the camera's view
+    memory_noise_growth: float = 0.2     # out-of-view std factor per unseen step
+    d_near: float = 20.0
+    behind_ball_angle: float = math.radians(20.0)
+    behind_goal_angle: float = math.radians(25.0)
+    behind_offset: float = 25.0
+    success_bonus: float = 1.0
+
+
+@struct.dataclass
+class EnvState:
+    """True world state (brax's ``pipeline_state``)."""
+
+    pose: jax.Array      # f32[3]  robot x, y (cm), heading (rad)
+    memory: jax.Array    # f32[3]  last seen (d, theta_b, theta_g)
+    unseen: jax.Array    # i32[2]  steps since the ball / the goal were seen
+    t: jax.Array         # i32[]   steps taken this trial
+    d0: jax.Array        # f32[]   distance to p* at reset
+    terminal: jax.Array  # bool[]  the true distance fell below d_near
+    success: jax.Array   # bool[]  terminal and behind the ball
+
+
+def wrap_angle(a):
+    """Wraps angles to (-pi, pi]."""
+    return jnp.pi - jnp.mod(jnp.pi - a, 2.0 * jnp.pi)
+
+
+def command_velocities(params: EnvParams):
+    """(v f32[6] cm/s, w f32[6] rad/s) of the six commands, in COMMANDS order."""
+    z = jnp.zeros_like(jnp.asarray(params.v_forward, jnp.float32))
+    vf, vd = params.v_forward + z, params.v_diagonal + z
+    wd, wt = params.w_diagonal + z, params.w_turn + z
+    v = jnp.stack([vf, vd, vd, z, z, z])
+    w = jnp.stack([z, wd, -wd, wt, -wt, z])
+    return v, w
+
+
+def _true_relative(pose, params: EnvParams):
+    """True (d, theta_b, theta_g) and the distance to the behind-ball point p*."""
+    x, y, h = pose[0], pose[1], pose[2]
+    bx, by = params.ball_x - x, params.ball_y - y
+    gx, gy = params.goal_x - x, params.goal_y - y
+    d = jnp.sqrt(bx * bx + by * by)
+    tb = wrap_angle(jnp.arctan2(by, bx) - h)
+    tg = wrap_angle(jnp.arctan2(gy, gx) - h)
+    ux, uy = params.goal_x - params.ball_x, params.goal_y - params.ball_y
+    un = jnp.maximum(jnp.sqrt(ux * ux + uy * uy), 1e-6)
+    px = params.ball_x - params.behind_offset * ux / un
+    py = params.ball_y - params.behind_offset * uy / un
+    dstar = jnp.sqrt((px - x) ** 2 + (py - y) ** 2)
+    return jnp.stack([d, tb, tg]), dstar
+
+
+def _potential(rel, dstar):
+    return -dstar / 100.0 - 0.5 * jnp.abs(rel[1]) / jnp.pi
+
+
+def _read(value, noise3, scale, params: EnvParams):
+    """A noisy reading of (d, theta_b, theta_g); ``scale`` f32[3] multiplies the std."""
+    d = value[0] * (1.0 + params.sense_noise_d * scale[0] * noise3[0])
+    tb = value[1] + params.sense_noise_angle * scale[1] * noise3[1]
+    tg = value[2] + params.sense_noise_angle * scale[2] * noise3[2]
+    return jnp.stack([jnp.maximum(d, 0.0), wrap_angle(tb), wrap_angle(tg)])
+
+
+def reset_to(key, pose, params: EnvParams):
+    """Starts a trial from ``pose`` f32[3]. Returns (EnvState, obs f32[3])."""
+    pose = jnp.asarray(pose, jnp.float32)
+    rel, dstar = _true_relative(pose, params)
+    noise3 = jax.random.normal(key, (3,), jnp.float32)
+    obs = _read(rel, noise3, jnp.ones(3, jnp.float32), params)
+    state = EnvState(pose=pose, memory=obs, unseen=jnp.zeros(2, jnp.int32),
+                     t=jnp.zeros((), jnp.int32), d0=dstar,
+                     terminal=jnp.zeros((), bool), success=jnp.zeros((), bool))
+    return state, obs
+
+
+def step_velocity(state: EnvState, v, w, params: EnvParams, noise):
+    """One control step at speed ``v`` (cm/s) and turn rate ``w`` (rad/s).
+
+    ``noise`` is f32[NOISE_SIZE] of standard normals. Returns
+    (EnvState, obs f32[3], reward f32[], terminal bool[]).
+    """
+    x, y, h = state.pose[0], state.pose[1], state.pose[2]
+    moving = ((v != 0.0) | (w != 0.0)).astype(jnp.float32)
+    speed = v * (1.0 + params.motion_noise * noise[0])
+    dh = w * params.dt + moving * params.heading_noise * noise[1]
+    hm = h + 0.5 * dh
+    x = jnp.clip(x + speed * params.dt * jnp.cos(hm), 0.0, params.field_width)
+    y = jnp.clip(y + speed * params.dt * jnp.sin(hm), 0.0, params.field_height)
+    pose = jnp.stack([x, y, wrap_angle(h + dh)])
+
+    rel0, dstar0 = _true_relative(state.pose, params)
+    rel, dstar = _true_relative(pose, params)
+    # Camera: the ball (d, theta_b) and the goal (theta_g) are seen inside the fov.
+    seen = jnp.stack([jnp.abs(rel[1]) <= params.fov, jnp.abs(rel[2]) <= params.fov])
+    seen = seen | ~jnp.asarray(params.camera, bool)
+    unseen = jnp.where(seen, 0, state.unseen + 1)
+    seen3 = jnp.stack([seen[0], seen[0], seen[1]])
+    unseen3 = jnp.stack([unseen[0], unseen[0], unseen[1]]).astype(jnp.float32)
+    scale = 1.0 + params.memory_noise_growth * unseen3
+    obs = _read(jnp.where(seen3, rel, state.memory), noise[2:5], scale, params)
+    memory = jnp.where(seen3, obs, state.memory)
+
+    terminal = rel[0] < params.d_near
+    behind = (jnp.abs(rel[1]) < params.behind_ball_angle) & (
+        jnp.abs(wrap_angle(rel[2] - rel[1])) < params.behind_goal_angle)
+    success = terminal & behind
+    reward = _potential(rel, dstar) - _potential(rel0, dstar0)
+    reward = reward + params.success_bonus * success.astype(jnp.float32)
+    new = EnvState(pose=pose, memory=memory, unseen=unseen.astype(jnp.int32),
+                   t=state.t + 1, d0=state.d0, terminal=terminal, success=success)
+    return new, obs, reward, terminal
+
+
+def step_command(state: EnvState, command, params: EnvParams, noise):
+    """One control step with command index ``command`` (see COMMANDS)."""
+    onehot = jax.nn.one_hot(command, NUM_COMMANDS, dtype=jnp.float32)
+    vs, ws = command_velocities(params)
+    return step_velocity(state, jnp.sum(onehot * vs), jnp.sum(onehot * ws), params, noise)
+
+
+def payoff(state: EnvState, params: EnvParams, max_steps: int):
+    """Normalised trial payoff in [0, 1] of a finished (or timed-out) trial."""
+    _, dstar = _true_relative(state.pose, params)
+    fast = 1.0 - 0.5 * state.t.astype(jnp.float32) / max_steps
+    progress = 0.5 * jnp.clip(1.0 - dstar / jnp.maximum(state.d0, 1e-6), 0.0, 1.0)
+    return jnp.where(state.success, fast, progress)
+
+
+def random_pose(key, params: EnvParams):
+    """A uniform random start pose left of the ball, at least 2 d_near away from it."""
+    k1, k2 = jax.random.split(key)
+    u = jax.random.uniform(k1, (2,), jnp.float32)
+    x = u[0] * jnp.maximum(params.ball_x - 2.0 * params.d_near, 1.0)
+    y = u[1] * params.field_height
+    h = jax.random.uniform(k2, (), jnp.float32, -jnp.pi, jnp.pi)
+    return jnp.stack([x, y, h])
+
+
+def command_index(action):
+    """An integer command from an index or from a f32[6] preference vector."""
+    action = jnp.asarray(action)
+    if jnp.issubdtype(action.dtype, jnp.integer) or action.dtype == bool:
+        if action.ndim != 0:
+            raise ValueError(f"integer action must be a scalar, got shape {action.shape}")
+        return jnp.clip(action.astype(jnp.int32), 0, NUM_COMMANDS - 1)
+    if action.shape != (NUM_COMMANDS,):
+        raise ValueError(f"float action must have shape ({NUM_COMMANDS},), got {action.shape}")
+    return jnp.argmax(jnp.where(jnp.isnan(action), -jnp.inf, action)).astype(jnp.int32)
+
+
+class ChaseBall(brax_base.Env):
+    """The chase-ball task as a brax ``Env`` (see the module docstring: its spec sheet).
+
+    Args:
+      params: :class:`EnvParams` (default: the documented numbers).
+      max_steps: the trial's time limit in steps, used to normalise the payoff.
+        brax's ``EpisodeWrapper`` applies the limit itself (``episode_length``);
+        the fqjax trainer uses it as the trial length.
+      start: ``"paper"`` (one of the two test poses at random) or ``"random"``.
+    """
+
+    def __init__(self, params: EnvParams | None = None, max_steps: int = 100,
+                 start: str = "paper", **kwargs):
+        if start not in ("paper", "random"):
+            raise ValueError(f"start must be 'paper' or 'random', got {start!r}")
+        if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
+            raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
+        self.params = EnvParams() if params is None else params
+        self.max_steps = max_steps
+        self.start = start
+
+    # Hashable by its settings, so jitted trainers can take the env as static.
+    def _key(self):
+        return (type(self), self.max_steps, self.start,
+                tuple(jax.tree_util.tree_leaves(jax.tree.map(lambda x: float(x), self.params))))
+
+    def __hash__(self):
+        return hash(self._key())
+
+    def __eq__(self, other):
+        return isinstance(other, ChaseBall) and self._key() == other._key()
+
+    def start_pose(self, key):
+        if self.start == "random":
+            return random_pose(key, self.params)
+        poses = jnp.asarray(PAPER_POSES, jnp.float32)
+        return jnp.where(jax.random.bernoulli(key), poses[1], poses[0])
+
+    def reset(self, rng: jax.Array) -> brax_base.State:
+        k_pose, k_obs, k_next = jax.random.split(rng, 3)
+        es, obs = reset_to(k_obs, self.start_pose(k_pose), self.params)
+        zero = jnp.zeros((), jnp.float32)
+        return brax_base.State(pipeline_state=es, obs=obs, reward=zero, done=zero,
+                               metrics={"success": zero, "payoff": zero},
+                               info={"rng": k_next})
+
+    def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+        k_noise, k_next = jax.random.split(state.info["rng"])
+        noise = jax.random.normal(k_noise, (NOISE_SIZE,), jnp.float32)
+        es, obs, reward, terminal = step_command(
+            state.pipeline_state, command_index(action), self.params, noise)
+        info = dict(state.info, rng=k_next)
+        done = terminal | (es.t >= self.max_steps)
+        metrics = {"success": es.success.astype(jnp.float32),
+                   "payoff": jnp.where(done, payoff(es, self.params, self.max_steps), 0.0)}
+        return state.replace(pipeline_state=es, obs=obs, reward=reward,
+                             done=terminal.astype(jnp.float32), metrics=metrics, info=info)
+
+    # The functional core, as methods, so a trainer can take any env with this
+    # interface. Numbers come from the ``params`` argument, not ``self.params``.
+    noise_size = NOISE_SIZE
+
+    @staticmethod
+    def reset_to(key, pose, params: EnvParams):
+        return reset_to(key, pose, params)
+
+    @staticmethod
+    def step_command(state, command, params: EnvParams, noise):
+        return step_command(state, command, params, noise)
+
+    @staticmethod
+    def step_velocity(state, v, w, params: EnvParams, noise):
+        return step_velocity(state, v, w, params, noise)
+
+    @staticmethod
+    def command_velocities(params: EnvParams):
+        return command_velocities(params)
+
+    def payoff(self, state, params: EnvParams):
+        return payoff(state, params, self.max_steps)
+
+    #: The paper's two test poses (x cm, y cm, heading rad), alternated by trial.
+    test_poses = PAPER_POSES
+
+    @staticmethod
+    def random_pose(key, params: EnvParams):
+        return random_pose(key, params)
+
+    @property
+    def observation_size(self) -> int:
+        return 3
+
+    @property
+    def action_size(self) -> int:
+        return NUM_COMMANDS
+
+    @property
+    def backend(self) -> str:
+        return "kinematic"

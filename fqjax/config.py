@@ -1,0 +1,241 @@
+"""Static structure (:class:`Config`) and numeric hyperparameters (:class:`Params`).
+
+``Config`` is hashable and fixes the shape of the compiled program: the fuzzy
+partitions, the modes, the protocol. ``Params`` is a pytree of numbers; every leaf
+may carry a leading learner axis, so one batch can hold learners that differ in
+any hyperparameter (a sweep is just a batch of params). Both are checked on the
+host, before anything compiles, with errors that name the field and the value.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+from flax import struct
+
+from envs.chase_ball import NUM_COMMANDS, EnvParams
+
+_DEG60 = math.radians(60.0)
+
+#: Allowed values of every mode field of Config (the first is the default).
+MODES: dict[str, tuple[str, ...]] = {
+    "membership": ("triangle", "trapezoid", "gaussian"),
+    "tnorm": ("product", "min"),
+    "inference": ("vote", "max", "blend"),
+    "target": ("sarsa", "q"),
+    "accuracy": ("exp", "power", "signed"),
+    "dq_estimate": ("latest", "average"),
+    "selection": ("paper", "xcs", "egreedy"),
+    "ga_period": ("trial", "step"),
+    "credit": ("all", "action_set"),
+    "fitness_update": ("plain", "weighted"),
+    "best": ("payoff", "retest"),
+    "start": ("paper", "random"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Static structure of an ABFQL learner and of the training protocol.
+
+    Attributes:
+      centers: per input (d, theta_b, theta_g), the peak points of its fuzzy sets,
+        ascending (cm, rad). Sets are named in ascending order (NEAR/MEDIUM/FAR;
+        RIGHT/AHEAD/LEFT). Rule m of the grid is 9 i_d + 3 i_b + i_g (row-major).
+      membership: ``triangle`` (strong partition with shoulders, SPEC §1),
+        ``trapezoid`` (strong, with plateaus of width ``plateau`` of each gap), or
+        ``gaussian`` (normalised per input, so still a strong partition).
+      tnorm: ``product`` (default) or ``min`` for the rule firing strength (Eq. 2).
+      inference: global action from the winners: ``vote`` (fuzzy vote), ``max``
+        (winner of the most activated rule) or ``blend`` (phi-weighted mean velocity).
+      target: ``sarsa`` (Eq. 12) or ``q`` (max-based, Eqs. 1/4, as in FQL).
+      accuracy: ``exp`` (Eq. 9), ``power`` (Wilson's power law) or ``signed``
+        (Eq. 9 on the signed share: only positive surprises are penalised).
+      dq_estimate: stored Delta-q: ``latest`` value, or an exponential ``average``
+        (rate chi).
+      selection: ``paper`` (roulette on accuracy fitness + mutation), ``xcs``
+        (roulette on fitness x shifted q) or ``egreedy`` (strength-based FQL).
+      ga_period: run the GA at the start of every ``trial`` or every ``step``.
+      credit: ``all`` active rules' winners get credit (FQL) or only the
+        ``action_set`` (rules whose winner is the executed command).
+      fitness_update: ``plain`` Eq. 10 or ``weighted`` (chi scaled by phi_m).
+      best: best FCS of the last block by its trial ``payoff`` (ties to the
+        latest), or ``retest`` the block's FCSs greedily from both poses.
+      start: trial start poses: the paper's two test poses alternating, or random.
+      trials_per_block, blocks: the protocol (the paper: 10 and 30).
+      plateau: trapezoid plateau, as a fraction of each gap between centres.
+    """
+
+    centers: tuple[tuple[float, ...], ...] = (
+        (20.0, 60.0, 120.0), (-_DEG60, 0.0, _DEG60), (-_DEG60, 0.0, _DEG60))
+    membership: str = "triangle"
+    tnorm: str = "product"
+    inference: str = "vote"
+    target: str = "sarsa"
+    accuracy: str = "exp"
+    dq_estimate: str = "latest"
+    selection: str = "paper"
+    ga_period: str = "trial"
+    credit: str = "all"
+    fitness_update: str = "plain"
+    best: str = "payoff"
+    start: str = "paper"
+    trials_per_block: int = 10
+    blocks: int = 30
+    plateau: float = 0.2
+
+    def __post_init__(self):
+        for name, allowed in MODES.items():
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"Config.{name} must be one of {allowed}, got {value!r}")
+        try:
+            centers = tuple(tuple(float(c) for c in row) for row in self.centers)
+        except (TypeError, ValueError):
+            raise ValueError(f"Config.centers must be a sequence of sequences of numbers, "
+                             f"got {self.centers!r}") from None
+        if len(centers) != 3:
+            raise ValueError(f"Config.centers needs one row per input (3: d, theta_b, "
+                             f"theta_g), got {len(centers)} rows")
+        for i, row in enumerate(centers):
+            if len(row) < 2:
+                raise ValueError(f"Config.centers[{i}] needs at least 2 sets, got {row}")
+            if not all(math.isfinite(c) for c in row):
+                raise ValueError(f"Config.centers[{i}] must be finite, got {row}")
+            if any(b <= a for a, b in zip(row, row[1:])):
+                raise ValueError(f"Config.centers[{i}] must be strictly ascending, got {row}")
+        object.__setattr__(self, "centers", centers)
+        for name in ("trials_per_block", "blocks"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"Config.{name} must be a positive int, got {value!r}")
+        if not (isinstance(self.plateau, (int, float)) and 0.0 <= self.plateau < 0.5):
+            raise ValueError(f"Config.plateau must be in [0, 0.5), got {self.plateau!r}")
+        if self.credit == "action_set" and self.inference == "blend":
+            raise ValueError("Config.credit='action_set' needs a discrete command: "
+                             "it cannot be combined with inference='blend'")
+
+    @property
+    def num_rules(self) -> int:
+        return math.prod(len(c) for c in self.centers)
+
+    @property
+    def num_actions(self) -> int:
+        return NUM_COMMANDS
+
+    @property
+    def num_trials(self) -> int:
+        return self.trials_per_block * self.blocks
+
+    def replace(self, **changes) -> "Config":
+        return dataclasses.replace(self, **changes)
+
+
+@struct.dataclass
+class Params:
+    """Numeric hyperparameters of one learner (each leaf may have a learner axis).
+
+    alpha: TD step (Eq. 12); beta: q step (Eq. 7); gamma: discount; lambda_: trace
+    decay (Eq. 6); chi: fitness rate (Eq. 10); eta, nu, dq0: accuracy scale,
+    sharpness and tolerance (Eq. 9); p_mut: GA mutation probability; epsilon:
+    egreedy exploration; xcs_eps: xcs's q shift; f_init, q_init: initial fitness
+    and q; phi_min: a rule is active when phi_m > phi_min; q_max: q is clipped to
+    [-q_max, q_max] (a guard against divergence); env: the environment's numbers.
+    """
+
+    alpha: Any = 0.1
+    beta: Any = 1.0
+    gamma: Any = 0.9
+    lambda_: Any = 0.7
+    chi: Any = 0.2
+    eta: Any = 1.0
+    nu: Any = 1.0
+    dq0: Any = 1e-4
+    p_mut: Any = 0.1
+    epsilon: Any = 0.1
+    xcs_eps: Any = 0.01
+    f_init: Any = 0.5
+    q_init: Any = 0.0
+    phi_min: Any = 0.0
+    q_max: Any = 100.0
+    env: EnvParams = dataclasses.field(default_factory=EnvParams)
+
+
+def default_params(config: Config | None = None) -> Params:
+    """The default (unbatched) params. ``f_init`` is 0.5 eta (SPEC §9)."""
+    del config  # the defaults do not depend on the structure today
+    return Params()
+
+
+# (low, high, low_open, high_open) of every learner field; env fields below.
+_RANGES = {
+    "alpha": (0.0, 1.0, True, False), "beta": (0.0, 1.0, True, False),
+    "gamma": (0.0, 1.0, False, False), "lambda_": (0.0, 1.0, False, False),
+    "chi": (0.0, 1.0, True, False), "eta": (0.0, math.inf, True, True),
+    "nu": (0.0, math.inf, False, True), "dq0": (0.0, math.inf, False, True),
+    "p_mut": (0.0, 1.0, False, False), "epsilon": (0.0, 1.0, False, False),
+    "xcs_eps": (0.0, math.inf, True, True), "f_init": (0.0, math.inf, False, True),
+    "q_init": (-math.inf, math.inf, True, True), "phi_min": (0.0, 1.0, False, True),
+    "q_max": (0.0, math.inf, True, True),
+}
+_ENV_RANGES = {
+    "field_width": (0.0, math.inf, True, True), "field_height": (0.0, math.inf, True, True),
+    "dt": (0.0, math.inf, True, True), "d_near": (0.0, math.inf, True, True),
+    "fov": (0.0, math.pi, True, False),
+}
+_NONNEG = ("v_forward", "v_diagonal", "w_diagonal", "w_turn", "motion_noise",
+           "heading_noise", "sense_noise_d", "sense_noise_angle", "memory_noise_growth",
+           "behind_ball_angle", "behind_goal_angle", "behind_offset", "success_bonus")
+for _name in _NONNEG:
+    _ENV_RANGES[_name] = (0.0, math.inf, False, True)
+
+
+def _check_range(path, value, rng):
+    lo, hi, lo_open, hi_open = rng
+    bad = (value < lo) | (value > hi)
+    if lo_open:
+        bad |= value == lo
+    if hi_open:
+        bad |= value == hi
+    if np.any(bad):
+        v = value[bad].flat[0] if np.ndim(value) else value
+        allowed = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+        raise ValueError(f"params.{path} = {v!r} is outside its range {allowed}")
+
+
+def validate_params(params: Params, num_learners: int | None = None) -> dict[str, bool]:
+    """Checks every leaf on the host; returns {path: batched?}.
+
+    A leaf is a scalar (shared by all learners) or has shape ``(num_learners,)``.
+    Raises ValueError naming the field and the bad value.
+    """
+    if not isinstance(params, Params):
+        raise TypeError(f"params must be fqjax.Params, got {type(params).__name__}")
+    if not isinstance(params.env, EnvParams):
+        raise TypeError(f"params.env must be envs.EnvParams, got {type(params.env).__name__}")
+    batched = {}
+    leaves = [(f.name, getattr(params, f.name), _RANGES.get(f.name))
+              for f in dataclasses.fields(params) if f.name != "env"]
+    leaves += [(f"env.{f.name}", getattr(params.env, f.name), _ENV_RANGES.get(f.name))
+               for f in dataclasses.fields(params.env)]
+    for path, leaf, rng in leaves:
+        try:
+            value = np.asarray(leaf)
+        except Exception as err:  # e.g. a tracer
+            raise TypeError(f"params.{path} must be a number or array, got {leaf!r}") from err
+        if value.dtype == object or not (np.issubdtype(value.dtype, np.number)
+                                         or value.dtype == bool):
+            raise TypeError(f"params.{path} must be numeric, got {leaf!r}")
+        if value.ndim > 1 or (value.ndim == 1 and num_learners is not None
+                              and value.shape[0] != num_learners):
+            raise ValueError(f"params.{path} must be a scalar or have shape "
+                             f"({num_learners},), got shape {value.shape}")
+        if value.dtype != bool and not np.all(np.isfinite(value)):
+            v = value[~np.isfinite(value)].flat[0] if value.ndim else value
+            raise ValueError(f"params.{path} = {v!r} is not finite")
+        if rng is not None:
+            _check_range(path, value.astype(np.float64), rng)
+        batched[path] = value.ndim == 1
+    return batched

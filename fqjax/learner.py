@@ -1,0 +1,186 @@
+"""One ABFQL learner: its state, and a trial of fuzzy SARSA(lambda) with the GA.
+
+``init`` builds a :class:`LearnerState`; ``run_trial`` plays one trial from a
+start pose and learns on-line, composing the equation modules:
+fuzzy inference (Eq. 2, 3), SARSA(lambda) (Eqs. 5, 6, 7, 12), accuracy and
+fitness (Eqs. 9, 10) and the GA (Section III). Everything is written for one
+learner; the trainer batches learners with ``jax.vmap``.
+
+Within a trial with ``ga_period="trial"`` the winners are fixed, so only the
+winners' column of each table can change: the trial works on those columns
+(f32[rules]) and writes them back at the end, exactly as if it had updated the
+full f32[rules, actions] tables (the other entries would receive 0 updates).
+With ``ga_period="step"`` the full tables are updated every step.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from fqjax import fitness as acc
+from fqjax import fcs, ga, sarsa
+from fqjax.config import Config
+from fqjax.fuzzy import firing_strengths
+
+# fold_in tags of the per-learner random streams.
+TAG_TRIAL, TAG_TEST, TAG_INIT = 1, 2, 3
+
+
+@struct.dataclass
+class LearnerState:
+    """What a learner keeps between trials (traces are cleared at every trial)."""
+
+    q: jax.Array        # f32[rules, actions]  q_m^k
+    dq: jax.Array       # f32[rules, actions]  latest (or averaged) Delta q_m^k (Eq. 5)
+    fitness: jax.Array  # f32[rules, actions]  accuracy fitness f_m^k (Eq. 10)
+    winners: jax.Array  # i32[rules]           the FCS in use: w_m
+    fired: jax.Array    # i32[rules]           steps on which rule m was active
+
+
+class TrialOutput(NamedTuple):
+    payoff: jax.Array   # f32[]  normalised trial payoff in [0, 1]
+    success: jax.Array  # bool[] got behind the ball
+    steps: jax.Array    # i32[]  environment steps the trial took
+    winners: jax.Array  # i32[rules] the FCS used (at the trial's start)
+
+
+def init(key, params, config: Config) -> LearnerState:
+    """A fresh learner: q = q_init, Delta q = 0, f = f_init, random winners."""
+    shape = (config.num_rules, config.num_actions)
+    q = jnp.full(shape, params.q_init, jnp.float32)
+    winners = jax.random.randint(jax.random.fold_in(key, TAG_INIT), shape[:1], 0, shape[1])
+    return LearnerState(q=q, dq=jnp.zeros(shape, jnp.float32),
+                        fitness=jnp.full(shape, params.f_init, jnp.float32),
+                        winners=winners.astype(jnp.int32),
+                        fired=jnp.zeros(shape[:1], jnp.int32))
+
+
+class _Tables(NamedTuple):
+    q: Any   # f32[rules] (winner columns) or f32[rules, actions]
+    dq: Any
+    f: Any
+    e: Any   # eligibility traces, same shape
+
+
+class _Carry(NamedTuple):
+    tables: _Tables
+    winners: jax.Array   # i32[rules]
+    onehot: jax.Array    # f32[rules, actions] mask of the winners
+    phi: jax.Array       # f32[rules] phi(s_t)
+    env_state: Any
+    fired: jax.Array     # i32[rules]
+    done: jax.Array      # bool[]
+
+
+def _act(phi, winners, onehot, env, env_state, env_params, noise, config: Config):
+    """The FCS's command in s_t (SPEC §1) and the environment's answer."""
+    if config.inference == "blend":
+        v_all, w_all = env.command_velocities(env_params)
+        v, w = fcs.blend(phi, onehot, v_all, w_all)
+        out = env.step_velocity(env_state, v, w, env_params, noise)
+        return jnp.full((), -1, jnp.int32), out
+    if config.inference == "max":
+        a = fcs.max_rule(phi, winners)
+    else:
+        a = fcs.vote(phi, onehot)
+    return a, env.step_command(env_state, a, env_params, noise)
+
+
+def _learn(tables: _Tables, mask, expand, phi_t, q_t, q_tp1, r_t, terminal,
+           credit, params, config: Config) -> _Tables:
+    """One fuzzy SARSA(lambda) + accuracy update, for columns or full tables."""
+    dq_total = sarsa.td_step(r_t, q_t, q_tp1, terminal, params.alpha, params.gamma)  # Eq. (12)
+    credit_b = expand(credit) & mask
+    phi_b = expand(phi_t)
+    e = sarsa.replace_traces(tables.e, phi_b, credit_b, params.gamma, params.lambda_)  # Eq. (6)
+    q = sarsa.update_q(tables.q, e, dq_total, params.beta, params.q_max)  # Eq. (7)
+    share = sarsa.gradient_share(dq_total, phi_b)  # Eq. (5)
+    x = share if config.accuracy == "signed" else jnp.abs(share)
+    kappa = acc.accuracy(x, params, "power" if config.accuracy == "power" else "exp")  # Eq. (9)
+    rate = params.chi * phi_b if config.fitness_update == "weighted" else params.chi
+    f = jnp.where(credit_b, acc.update_fitness(tables.f, kappa, rate), tables.f)  # Eq. (10)
+    dq_new = share if config.dq_estimate == "latest" else tables.dq + params.chi * (share - tables.dq)
+    dq = jnp.where(credit_b, dq_new, tables.dq)
+    return _Tables(q=q, dq=dq, f=f, e=e)
+
+
+def run_trial(key, state: LearnerState, pose, params, config: Config, env):
+    """Plays and learns one trial from ``pose``; returns (LearnerState, TrialOutput).
+
+    The GA (or egreedy's choice) picks the winners at the start (``ga_period=
+    "trial"``), or before every step (``"step"``). Traces start at 0. The trial
+    runs ``env.max_steps`` steps; once the environment is terminal the learner is
+    frozen (``where``), so every learner in a batch runs the same loop.
+    """
+    k_ga, k_reset, k_noise = jax.random.split(key, 3)
+    n_rules, n_act = state.q.shape
+    per_step = config.ga_period == "step"
+    winners = ga.select_winners(k_ga, state.q, state.fitness, params, config)
+    onehot = jax.nn.one_hot(winners, n_act, dtype=jnp.float32)
+    env_state, obs = env.reset_to(k_reset, pose, params.env)
+    phi0 = firing_strengths(obs, config)
+    noise = jax.random.normal(k_noise, (env.max_steps, env.noise_size), jnp.float32)
+
+    if per_step:
+        tables = _Tables(q=state.q, dq=state.dq, f=state.fitness, e=jnp.zeros_like(state.q))
+        expand = lambda x: x[:, None]  # noqa: E731
+        qmax_other = None
+    else:
+        col = lambda t: fcs.winner_values(t, onehot)  # noqa: E731
+        tables = _Tables(q=col(state.q), dq=col(state.dq), f=col(state.fitness),
+                         e=jnp.zeros((n_rules,), jnp.float32))
+        expand = lambda x: x  # noqa: E731
+        # max over the non-winner actions, fixed during the trial (for target="q").
+        qmax_other = jnp.max(jnp.where(onehot > 0, -jnp.inf, state.q), axis=-1)
+
+    def body(carry: _Carry, xs):
+        t, noise_t = xs
+        c = carry
+        a_t, (env_state, obs, r_t, terminal) = _act(
+            c.phi, c.winners, c.onehot, env, c.env_state, params.env, noise_t, config)
+        phi_tp1 = firing_strengths(obs, config)
+        if per_step:
+            mask = c.onehot > 0
+            w_tp1 = ga.select_winners(jax.random.fold_in(k_ga, t + 1), c.tables.q,
+                                      c.tables.f, params, config)
+            onehot_tp1 = jax.nn.one_hot(w_tp1, n_act, dtype=jnp.float32)
+            q_w = fcs.winner_values(c.tables.q, c.onehot)
+            if config.target == "q":
+                q_next = jnp.max(c.tables.q, axis=-1)
+            else:
+                q_next = fcs.winner_values(c.tables.q, onehot_tp1)
+        else:
+            mask = True
+            w_tp1, onehot_tp1 = c.winners, c.onehot
+            q_w = c.tables.q
+            q_next = jnp.maximum(qmax_other, q_w) if config.target == "q" else q_w
+        q_t = fcs.q_value(c.phi, q_w)  # Eq. (3)
+        q_tp1 = fcs.q_value(phi_tp1, q_next)
+        active = c.phi > params.phi_min
+        credit = active & (c.winners == a_t) if config.credit == "action_set" else active
+        tables = _learn(c.tables, mask, expand, c.phi, q_t, q_tp1, r_t, terminal,
+                        credit, params, config)
+        new = _Carry(tables=tables, winners=w_tp1, onehot=onehot_tp1, phi=phi_tp1,
+                     env_state=env_state, fired=c.fired + active.astype(jnp.int32),
+                     done=terminal)
+        frozen = jax.tree.map(lambda old, nw: jnp.where(c.done, old, nw), c, new)
+        return frozen, None
+
+    carry = _Carry(tables=tables, winners=winners, onehot=onehot, phi=phi0,
+                   env_state=env_state, fired=state.fired, done=jnp.zeros((), bool))
+    carry, _ = jax.lax.scan(body, carry, (jnp.arange(env.max_steps), noise))
+    tb = carry.tables
+    if per_step:
+        q, dq, f = tb.q, tb.dq, tb.f
+        final_winners = carry.winners
+    else:
+        put = lambda full, column: jnp.where(onehot > 0, column[:, None], full)  # noqa: E731
+        q, dq, f = put(state.q, tb.q), put(state.dq, tb.dq), put(state.fitness, tb.f)
+        final_winners = winners
+    es = carry.env_state
+    out = TrialOutput(payoff=env.payoff(es, params.env), success=es.success, steps=es.t,
+                      winners=winners)
+    return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners, fired=carry.fired), out

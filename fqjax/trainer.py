@@ -1,0 +1,228 @@
+"""The population trainer: the paper's protocol for N learners in one program.
+
+``train`` runs ``config.blocks`` blocks of ``config.trials_per_block`` trials
+(SPEC §4) for ``num_learners`` independent learners. One compiled program plays
+one block for the whole batch (learners ``vmap``-ed, trials and steps
+``lax.scan``-ed); a host loop calls it once per block, which is where progress is
+reported. Learner i's randomness is ``fold_in(key, learner_ids[i])``, so its
+results depend only on its own id and params: not on N or its batch position.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs.chase_ball import ChaseBall, EnvParams
+from fqjax.config import Config, Params, default_params, validate_params
+from fqjax.learner import TAG_TEST, TAG_TRIAL, LearnerState, init, run_trial
+from fqjax.rollout import play
+
+
+class BlockOutput(NamedTuple):
+    payoff: jax.Array     # f32[N, trials_per_block]
+    success: jax.Array    # bool[N, trials_per_block]
+    steps: jax.Array      # i32[N, trials_per_block]
+    winners: jax.Array    # i32[N, trials_per_block, rules] the FCS of each trial
+
+
+@dataclasses.dataclass
+class Result:
+    """What ``train`` returns (host NumPy arrays; leading axis = learners)."""
+
+    payoff: np.ndarray       # f32[N, trials] normalised trial payoff in [0, 1]
+    success: np.ndarray      # bool[N, trials]
+    steps: np.ndarray        # i32[N, trials] environment steps each trial took
+    best_fcs: np.ndarray     # i32[N, rules] winners of the best trial of the last block
+    best_payoff: np.ndarray  # f32[N] its payoff (config.best="retest": mean test payoff)
+    state: LearnerState      # final learner state, leaves with a leading N axis
+    config: Config
+    params: Params           # the params as used (every leaf broadcast to [N])
+    key: np.ndarray          # the root key
+    learner_ids: np.ndarray  # i32[N]
+
+    @property
+    def num_learners(self) -> int:
+        return self.payoff.shape[0]
+
+    def block_mean(self, name: str = "payoff") -> np.ndarray:
+        """f32[N, blocks]: per-learner mean of ``payoff``/``success``/``steps`` per block."""
+        x = np.asarray(getattr(self, name), np.float64)
+        return x.reshape(x.shape[0], self.config.blocks, self.config.trials_per_block).mean(-1)
+
+    def learner_key(self, i: int):
+        return jax.random.fold_in(jnp.asarray(self.key), int(self.learner_ids[i]))
+
+
+def as_key(key):
+    """A PRNG key from an int seed or a key array (raw uint32[2] or typed)."""
+    if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+        return jax.random.PRNGKey(int(key))
+    key = jnp.asarray(key)
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    if key.shape != (2,) or key.dtype != jnp.uint32:
+        raise ValueError(f"key must be an int seed or a PRNG key, got {key!r}")
+    return key
+
+
+def broadcast_params(params: Params, num_learners: int) -> Params:
+    """Checks ``params`` and gives every leaf a leading learner axis of ``num_learners``."""
+    validate_params(params, num_learners)
+
+    def leaf(x):
+        x = np.asarray(x)
+        dtype = np.bool_ if x.dtype == np.bool_ else np.float32
+        return jnp.asarray(np.broadcast_to(x.astype(dtype), (num_learners,)))
+
+    return jax.tree.map(leaf, params)
+
+
+def _check_env(env, params: Params, config: Config):
+    if env.action_size != config.num_actions:
+        raise ValueError(f"env.action_size = {env.action_size}, but the FCS has "
+                         f"{config.num_actions} actions")
+    if isinstance(env, ChaseBall) and env.start != "paper":
+        raise ValueError("the trainer chooses start poses itself (Config.start); "
+                         f"pass an env with start='paper', got start={env.start!r}")
+    own = getattr(env, "params", None)
+    if isinstance(own, EnvParams) and own != EnvParams() and params.env == EnvParams():
+        raise ValueError("env.params differ from the defaults but params.env does not: "
+                         "the trainer reads environment numbers from params.env "
+                         "(fqjax.default_params(config, env) copies env.params)")
+
+
+def start_pose(key, t, params: Params, config: Config, env):
+    """The start pose of trial t: the test poses alternating, or a random pose."""
+    if config.start == "random":
+        return env.random_pose(jax.random.fold_in(key, 7), params.env)
+    poses = jnp.asarray(env.test_poses, jnp.float32)
+    return poses[0] + (poses[1] - poses[0]) * (t % 2).astype(jnp.float32)
+
+
+@functools.lru_cache(maxsize=64)
+def _programs(config: Config, env):
+    """The jitted (init, block, retest) programs for one (config, env)."""
+
+    def init_all(keys, params):
+        return jax.vmap(lambda k, p: init(k, p, config))(keys, params)
+
+    def learner_block(lkey, state, block, params):
+        def trial(carry, j):
+            state = carry
+            t = block * config.trials_per_block + j
+            tkey = jax.random.fold_in(jax.random.fold_in(lkey, TAG_TRIAL), t)
+            pose = start_pose(tkey, t, params, config, env)
+            state, out = run_trial(tkey, state, pose, params, config, env)
+            return state, (out.payoff, out.success, out.steps, out.winners)
+
+        state, outs = jax.lax.scan(trial, state, jnp.arange(config.trials_per_block))
+        return state, BlockOutput(*outs)
+
+    def block_all(keys, state, block, params):
+        return jax.vmap(learner_block, in_axes=(0, 0, None, 0))(keys, state, block, params)
+
+    def test_all(keys, winners, params):
+        """Greedy payoff i32[N, F, poses] of F FCSs per learner from each test pose."""
+        poses = jnp.asarray(env.test_poses, jnp.float32)
+
+        def one(lkey, fcs_set, p):
+            tkey = jax.random.fold_in(lkey, TAG_TEST)
+            per_pose = lambda w: jax.vmap(  # noqa: E731
+                lambda i, pose: play(jax.random.fold_in(tkey, i), w, pose, p, config, env)
+            )(jnp.arange(poses.shape[0]), poses)
+            r = jax.vmap(per_pose)(fcs_set)
+            return r.payoff, r.success
+
+        return jax.vmap(one)(keys, winners, params)
+
+    return (jax.jit(init_all), jax.jit(block_all, donate_argnums=(1,)), jax.jit(test_all))
+
+
+def learner_keys(key, learner_ids):
+    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, learner_ids)
+
+
+def train(key, config: Config | None = None, params: Params | None = None,
+          num_learners: int = 1, env=None, *, learner_ids=None,
+          callback: Callable[[int, BlockOutput], None] | None = None) -> Result:
+    """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
+
+    Args:
+      key: int seed or PRNG key (the root of every learner's key).
+      config: static structure and protocol (default ``Config()``).
+      params: numeric hyperparameters; each leaf a scalar (shared) or with shape
+        ``(num_learners,)`` (default ``default_params(config)``).
+      num_learners: N.
+      env: the environment (default ``ChaseBall()``); its ``max_steps`` is the
+        trial length. Environment numbers come from ``params.env``.
+      learner_ids: i32[N] ids whose keys ``fold_in(key, id)`` the learners use
+        (default ``arange(N)``); learner i's results depend only on its id.
+      callback: called as ``callback(block, BlockOutput)`` (NumPy) after each block.
+    """
+    config = Config() if config is None else config
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be fqjax.Config, got {type(config).__name__}")
+    if not isinstance(num_learners, (int, np.integer)) or isinstance(num_learners, bool) \
+            or num_learners < 1:
+        raise ValueError(f"num_learners must be a positive int, got {num_learners!r}")
+    num_learners = int(num_learners)
+    params = default_params(config) if params is None else params
+    env = ChaseBall() if env is None else env
+    root = as_key(key)
+    pb = broadcast_params(params, num_learners)
+    _check_env(env, params, config)
+    if learner_ids is None:
+        ids = np.arange(num_learners, dtype=np.int32)
+    else:
+        ids = np.asarray(learner_ids)
+        if ids.shape != (num_learners,) or not np.issubdtype(ids.dtype, np.integer):
+            raise ValueError(f"learner_ids must be ints of shape ({num_learners},), "
+                             f"got {ids.dtype} {ids.shape}")
+        if len(np.unique(ids)) != num_learners or ids.min() < 0:
+            raise ValueError("learner_ids must be distinct and non-negative")
+        ids = ids.astype(np.int32)
+
+    init_all, block_all, test_all = _programs(config, env)
+    keys = learner_keys(root, jnp.asarray(ids))
+    state = init_all(keys, pb)
+    outs = []
+    for b in range(config.blocks):
+        state, out = block_all(keys, state, jnp.int32(b), pb)
+        out = BlockOutput(*jax.device_get(tuple(out)))
+        outs.append(out)
+        if callback is not None:
+            callback(b, out)
+    last = outs[-1]
+    if config.best == "retest":
+        pay, _ = jax.device_get(test_all(keys, jnp.asarray(last.winners), pb))
+        score = pay.mean(-1)
+    else:
+        score = last.payoff
+    # The best trial of the last block; ties go to the latest.
+    tpb = config.trials_per_block
+    best_j = tpb - 1 - np.argmax(score[:, ::-1], axis=1)
+    rows = np.arange(num_learners)
+    cat = lambda name: np.concatenate([getattr(o, name) for o in outs], axis=1)  # noqa: E731
+    return Result(payoff=cat("payoff"), success=cat("success"), steps=cat("steps"),
+                  best_fcs=last.winners[rows, best_j], best_payoff=score[rows, best_j],
+                  state=jax.device_get(state), config=config, params=jax.device_get(pb),
+                  key=np.asarray(root), learner_ids=ids)
+
+
+def test_fcs(result: Result, fcs=None, env=None):
+    """Greedy test of each learner's FCS (default: ``best_fcs``) from both test poses.
+
+    Returns (payoff f32[N, 2], success bool[N, 2]) with key
+    ``fold_in(fold_in(learner_key, TAG_TEST), pose_index)``; noise on.
+    """
+    env = ChaseBall() if env is None else env
+    fcs = result.best_fcs if fcs is None else np.asarray(fcs)
+    _, _, test_all = _programs(result.config, env)
+    keys = learner_keys(jnp.asarray(result.key), jnp.asarray(result.learner_ids))
+    pay, suc = jax.device_get(test_all(keys, jnp.asarray(fcs)[:, None], result.params))
+    return pay[:, 0], suc[:, 0]
