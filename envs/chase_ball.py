@@ -293,8 +293,8 @@ class ChaseBall(brax_base.Env):
             state.pipeline_state, command_index(action), self.params, noise)
         info = dict(state.info, rng=k_next)
         done = terminal | (es.t >= self.max_steps)
-        metrics = {"success": es.success.astype(jnp.float32),
-                   "payoff": jnp.where(done, payoff(es, self.params, self.max_steps), 0.0)}
+        metrics = dict(state.metrics, success=es.success.astype(jnp.float32),
+                       payoff=jnp.where(done, payoff(es, self.params, self.max_steps), 0.0))
         return state.replace(pipeline_state=es, obs=obs, reward=reward,
                              done=terminal.astype(jnp.float32), metrics=metrics, info=info)
 

@@ -29,8 +29,8 @@ _EXPORTS = {
     "train": "fqjax.trainer",
     "Result": "fqjax.trainer",
     "test_fcs": "fqjax.trainer",
-    "rollout": "fqjax.rollout",
-    "Rollout": "fqjax.rollout",
+    "rollout": "fqjax.greedy",
+    "Rollout": "fqjax.greedy",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

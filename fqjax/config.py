@@ -200,7 +200,7 @@ def _check_range(path, value, rng):
     if hi_open:
         bad |= value == hi
     if np.any(bad):
-        v = value[bad].flat[0] if np.ndim(value) else value
+        v = np.asarray(value)[np.asarray(bad)].flat[0].item() if np.ndim(value) else value.item()
         allowed = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
         raise ValueError(f"params.{path} = {v!r} is outside its range {allowed}")
 
@@ -233,7 +233,7 @@ def validate_params(params: Params, num_learners: int | None = None) -> dict[str
             raise ValueError(f"params.{path} must be a scalar or have shape "
                              f"({num_learners},), got shape {value.shape}")
         if value.dtype != bool and not np.all(np.isfinite(value)):
-            v = value[~np.isfinite(value)].flat[0] if value.ndim else value
+            v = value[~np.isfinite(value)].flat[0].item() if value.ndim else value.item()
             raise ValueError(f"params.{path} = {v!r} is not finite")
         if rng is not None:
             _check_range(path, value.astype(np.float64), rng)

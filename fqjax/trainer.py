@@ -20,7 +20,7 @@ import numpy as np
 from envs.chase_ball import ChaseBall, EnvParams
 from fqjax.config import Config, Params, default_params, validate_params
 from fqjax.learner import TAG_TEST, TAG_TRIAL, LearnerState, init, run_trial
-from fqjax.rollout import play
+from fqjax.greedy import play
 
 
 class BlockOutput(NamedTuple):

@@ -1,0 +1,189 @@
+"""The ``fqjax`` command line: ``fqjax train`` runs the paper's experiment."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _parse_set(items, params):
+    """Applies ``--set name=value`` (``env.name`` for environment numbers)."""
+    from fqjax.config import Params
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set takes name=value, got {item!r}")
+        target, field = (params.env, name[4:]) if name.startswith("env.") else (params, name)
+        names = {f.name for f in dataclasses.fields(target)} - {"env"}
+        if field not in names:
+            raise ValueError(f"--set: unknown parameter {name!r}; known: "
+                             f"{sorted(names)} (environment numbers as env.NAME)")
+        try:
+            number = {"true": True, "false": False}.get(value.lower()) \
+                if field == "camera" else float(value)
+        except ValueError:
+            number = None
+        if number is None:
+            raise ValueError(f"--set {name}: {value!r} is not a number")
+        if target is params.env:
+            params = params.replace(env=params.env.replace(**{field: number}))
+        else:
+            params = params.replace(**{field: number})
+    assert isinstance(params, Params)
+    return params
+
+
+def _train(args) -> int:
+    import jax
+
+    from fqjax import io, stats
+    from fqjax.config import Config, default_params, validate_params
+    from fqjax.greedy import play
+    from fqjax.trainer import test_fcs, train
+
+    config = Config(selection=args.selection, blocks=args.blocks,
+                    trials_per_block=args.trials_per_block, best=args.best)
+    params = default_params(config)
+    if args.no_camera:
+        params = params.replace(env=params.env.replace(camera=False))
+    params = _parse_set(args.set, params)
+    validate_params(params)
+    out = Path(args.out)
+    print(f"fqjax train: {args.learners} learners, seed {args.seed}, selection={config.selection}, "
+          f"camera={'on' if bool(params.env.camera) else 'off'}, {config.blocks} blocks x "
+          f"{config.trials_per_block} trials -> {out}/", flush=True)
+
+    try:
+        from tqdm import tqdm
+        bar = tqdm(total=config.blocks, unit="block", file=sys.stderr, dynamic_ncols=True)
+    except ImportError:  # pragma: no cover
+        bar = None
+
+    def progress(block, block_out):
+        msg = (f"payoff {block_out.payoff.mean():.3f}  success {block_out.success.mean():.3f}")
+        if bar is not None:
+            bar.set_postfix_str(msg)
+            bar.update(1)
+        else:
+            print(f"block {block + 1}/{config.blocks}: {msg}", file=sys.stderr, flush=True)
+
+    t0 = time.perf_counter()
+    result = train(args.seed, config, params, args.learners, callback=progress)
+    wall = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    test_pay, test_suc = test_fcs(result)
+
+    block_pay = stats.bootstrap_mean_ci(result.block_mean("payoff"))
+    block_suc = stats.bootstrap_mean_ci(result.block_mean("success"))
+    trial_pay = stats.bootstrap_mean_ci(result.payoff)
+    both = test_suc.all(axis=1)
+    both_ci = stats.wilson_ci(both.sum(), both.size)
+    pose_ci = [stats.wilson_ci(test_suc[:, i].sum(), both.size) for i in range(2)]
+
+    print("\nblock  mean payoff [95% CI]     success rate [95% CI]")
+    for b in range(config.blocks):
+        print(f"{b + 1:5d}  {block_pay[0][b]:.3f} [{block_pay[1][b]:.3f}, {block_pay[2][b]:.3f}]"
+              f"     {block_suc[0][b]:.3f} [{block_suc[1][b]:.3f}, {block_suc[2][b]:.3f}]")
+    steps = int(result.steps.sum())
+    print(f"\ngreedy test of each learner's best FCS of the last block (noise on):")
+    for i, name in enumerate(("pose A (50, 110, -30 deg)", "pose B (30, 140, 40 deg)")):
+        r, lo, hi = pose_ci[i]
+        print(f"  behind the ball from {name}: {r:.3f} [{lo:.3f}, {hi:.3f}]")
+    print(f"  behind the ball from BOTH poses: {both_ci[0]:.3f} [{both_ci[1]:.3f}, "
+          f"{both_ci[2]:.3f}] of {both.size} learners")
+    print(f"\n{steps:,} live learner-steps in {wall:.1f} s ({steps / wall:,.0f} per s, "
+          f"compile included)")
+
+    # Numbers behind the figures, then the figures.
+    io.write_csv(out / "blocks.csv",
+                 ["block", "payoff", "payoff_lo", "payoff_hi", "success", "success_lo",
+                  "success_hi"],
+                 [[b + 1, *(float(s[b]) for s in block_pay), *(float(s[b]) for s in block_suc)]
+                  for b in range(config.blocks)])
+    io.write_csv(out / "trials.csv", ["trial", "payoff", "payoff_lo", "payoff_hi"],
+                 [[t + 1, *(float(s[t]) for s in trial_pay)] for t in range(config.num_trials)])
+    summary = {
+        "learners": args.learners, "seed": args.seed, "config": dataclasses.asdict(config),
+        "params": jax.tree.map(lambda x: np.asarray(x).tolist(), dataclasses.asdict(params)),
+        "test_success_both": {"rate": both_ci[0], "ci95": both_ci[1:]},
+        "test_success_pose_a": {"rate": pose_ci[0][0], "ci95": pose_ci[0][1:]},
+        "test_success_pose_b": {"rate": pose_ci[1][0], "ci95": pose_ci[1][1:]},
+        "final_block_payoff": {"mean": float(block_pay[0][-1]),
+                               "ci95": [float(block_pay[1][-1]), float(block_pay[2][-1])]},
+        "wall_s": wall, "live_learner_steps": steps,
+    }
+    io.write_json(out / "summary.json", summary)
+    with io.atomic_path(out / "result.npz") as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, payoff=result.payoff, success=result.success,
+                                steps=result.steps, best_fcs=result.best_fcs,
+                                test_payoff=test_pay, test_success=test_suc)
+    written = ["blocks.csv", "trials.csv", "summary.json", "result.npz"]
+    try:
+        from fqjax import plots
+        plots.learning_curve(out / "learning_curve.png", trial_pay, block_pay,
+                             config.trials_per_block,
+                             title=f"{config.selection}, {args.learners} learners (mean, 95% CI)")
+        i = _representative(test_pay, test_suc)
+        key = jax.random.fold_in(result.learner_key(i), 2)
+        rolls = [jax.device_get(play(jax.random.fold_in(key, j), result.best_fcs[i],
+                                     np.asarray(pose, np.float32), params, config,
+                                     _default_env()))
+                 for j, pose in enumerate(_default_env().test_poses)]
+        plots.trajectories(out / "trajectories.png", rolls, params.env, ["pose A", "pose B"],
+                           title=f"best FCS of learner {i} (representative), greedy test")
+        written += ["learning_curve.png", "trajectories.png"]
+    except ImportError as err:
+        print(f"(no plots: {err})")
+    print(f"wrote {', '.join(written)} to {out}/")
+    return 0
+
+
+def _default_env():
+    from envs import ChaseBall
+    return ChaseBall()
+
+
+def _representative(test_pay, test_suc):
+    """The learner whose best FCS succeeds from both poses with the median test payoff
+    (or, if none does, the one with the highest mean test payoff)."""
+    mean = test_pay.mean(axis=1)
+    ok = np.flatnonzero(test_suc.all(axis=1))
+    if ok.size == 0:
+        return int(np.argmax(mean))
+    return int(ok[np.argsort(mean[ok])[ok.size // 2]])
+
+
+def main(argv=None) -> int:
+    from fqjax.config import MODES
+    parser = argparse.ArgumentParser(prog="fqjax", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="train the paper's chase-ball experiment")
+    t.add_argument("--learners", type=int, default=1000, help="independent learners (1000)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default="runs/train", help="output folder (runs/train)")
+    t.add_argument("--selection", choices=MODES["selection"], default="paper")
+    t.add_argument("--best", choices=MODES["best"], default="payoff")
+    t.add_argument("--blocks", type=int, default=30)
+    t.add_argument("--trials-per-block", type=int, default=10)
+    t.add_argument("--no-camera", action="store_true", help="turn the camera model off")
+    t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a param, e.g. --set nu=50 --set env.fov=0.6")
+    args = parser.parse_args(argv)
+    try:
+        if args.learners < 1:
+            raise ValueError(f"--learners must be >= 1, got {args.learners}")
+        return _train(args)
+    except (ValueError, TypeError) as err:
+        print(f"fqjax: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

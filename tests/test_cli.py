@@ -1,0 +1,40 @@
+"""The command line, end to end on a small run."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from fqjax.cli import main
+
+
+def test_train_writes_results_and_plots(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--learners", "5", "--blocks", "2", "--trials-per-block", "2",
+                 "--out", str(out), "--set", "nu=20"]) == 0
+    text = capsys.readouterr().out
+    assert "mean payoff [95% CI]" in text and "BOTH poses" in text
+    for name in ("blocks.csv", "trials.csv", "summary.json", "result.npz",
+                 "learning_curve.png", "trajectories.png"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["learners"] == 5 and summary["params"]["nu"] == 20.0
+    assert len((out / "blocks.csv").read_text().splitlines()) == 3
+    assert not list(out.glob(".*")), "no temporary files left behind"
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--learners", "0"], "--learners must be >= 1"),
+    (["--set", "alpha=2"], "params.alpha = 2.0 is outside"),
+    (["--set", "bogus=1"], "unknown parameter 'bogus'"),
+    (["--set", "env.fov=abc"], "is not a number"),
+])
+def test_train_rejects_bad_input(argv, match, capsys, tmp_path):
+    assert main(["train", "--out", str(tmp_path)] + argv) == 2
+    assert match in capsys.readouterr().err
+
+
+def test_console_script_help():
+    r = subprocess.run([sys.executable, "-m", "fqjax.cli", "train", "--help"],
+                       capture_output=True, text=True, check=True)
+    assert "--learners" in r.stdout

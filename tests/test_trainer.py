@@ -1,0 +1,164 @@
+"""The population trainer: shapes, jit/vmap behaviour, determinism, validation."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import fqjax
+from envs import ChaseBall
+from fqjax.learner import init, run_trial
+from fqjax.trainer import _programs
+
+CFG = fqjax.Config(blocks=2, trials_per_block=3)
+
+
+@pytest.fixture(scope="module")
+def result():
+    return fqjax.train(0, CFG, num_learners=7)
+
+
+def test_result_shapes_and_dtypes(result):
+    n, trials, rules = 7, CFG.num_trials, CFG.num_rules
+    assert result.payoff.shape == (n, trials) and result.payoff.dtype == np.float32
+    assert result.success.shape == (n, trials) and result.success.dtype == bool
+    assert result.steps.shape == (n, trials) and result.steps.dtype == np.int32
+    assert result.best_fcs.shape == (n, rules) and result.best_fcs.dtype == np.int32
+    assert result.state.q.shape == (n, rules, 6)
+    assert np.all((result.payoff >= 0) & (result.payoff <= 1))
+    assert np.all((result.steps >= 1) & (result.steps <= 100))
+    assert np.all((result.best_fcs >= 0) & (result.best_fcs < 6))
+
+
+def test_best_fcs_is_a_best_trial_of_the_last_block(result):
+    last = result.payoff[:, -CFG.trials_per_block:]
+    np.testing.assert_array_equal(result.best_payoff, last.max(axis=1))
+
+
+def test_learner_independent_of_batch_size(result):
+    """Learner i's results are bit-identical whatever N (1, 7, 64) and order."""
+    one = fqjax.train(0, CFG, num_learners=1, learner_ids=[4])
+    many = fqjax.train(0, CFG, num_learners=64)
+    for other, i in ((one, 0), (many, 4)):
+        for name in ("payoff", "success", "steps", "best_fcs"):
+            np.testing.assert_array_equal(getattr(other, name)[i], getattr(result, name)[4])
+        for a, b in zip(jax.tree.leaves(other.state), jax.tree.leaves(result.state)):
+            np.testing.assert_array_equal(a[i], b[4])
+    perm = np.array([6, 2, 0, 5, 1, 4, 3])
+    shuffled = fqjax.train(0, CFG, num_learners=7, learner_ids=perm)
+    np.testing.assert_array_equal(shuffled.payoff, result.payoff[perm])
+    np.testing.assert_array_equal(shuffled.state.fitness, result.state.fitness[perm])
+
+
+def test_same_seed_same_result_and_other_seed_differs(result):
+    again = fqjax.train(0, CFG, num_learners=7)
+    np.testing.assert_array_equal(again.payoff, result.payoff)
+    np.testing.assert_array_equal(again.state.q, result.state.q)
+    other = fqjax.train(1, CFG, num_learners=7)
+    assert not np.array_equal(other.payoff, result.payoff)
+
+
+def test_no_recompilation_on_second_call(result):
+    _, block_all, _ = _programs(CFG, ChaseBall())
+    before = block_all._cache_size()
+    fqjax.train(3, CFG, fqjax.default_params().replace(alpha=0.3), num_learners=7)
+    assert block_all._cache_size() == before
+
+
+def test_vmap_over_params_equals_loop():
+    alphas = np.array([0.05, 0.2, 0.5], np.float32)
+    nus = np.array([1.0, 20.0, 200.0], np.float32)
+    params = fqjax.default_params().replace(alpha=alphas, nu=nus)
+    batch = fqjax.train(0, CFG, params, num_learners=3)
+    for i in range(3):
+        single = fqjax.train(0, CFG, fqjax.default_params().replace(alpha=float(alphas[i]),
+                                                                   nu=float(nus[i])),
+                             num_learners=1, learner_ids=[i])
+        np.testing.assert_array_equal(single.payoff[0], batch.payoff[i])
+        np.testing.assert_array_equal(single.state.q[0], batch.state.q[i])
+
+
+def test_env_params_batched_too():
+    fov = np.array([0.3, 0.5], np.float32)
+    p = fqjax.default_params()
+    p = p.replace(env=p.env.replace(fov=fov, camera=np.array([True, False])))
+    r = fqjax.train(0, CFG, p, num_learners=2)
+    assert r.params.env.fov.shape == (2,) and r.params.env.camera.dtype == bool
+
+
+def test_state_tree_shapes_dtypes_unchanged_by_a_trial():
+    config, env = fqjax.Config(), ChaseBall()
+    params = fqjax.default_params()
+    state = init(jax.random.PRNGKey(0), params, config)
+    trial = jax.jit(run_trial, static_argnums=(4, 5))
+    new, _ = trial(jax.random.PRNGKey(1), state, jnp.array(env.test_poses[0]), params, config, env)
+    assert jax.tree.structure(new) == jax.tree.structure(state)
+    for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(state)):
+        assert a.shape == b.shape and a.dtype == b.dtype
+
+
+@pytest.mark.parametrize("fn", ["jit", "vmap"])
+def test_core_functions_jit_and_vmap(fn):
+    config = fqjax.Config()
+    obs = jnp.array([[40.0, 0.1, -0.3], [150.0, 1.0, 2.0], [10.0, -2.0, 0.0]])
+    plain = np.stack([np.asarray(fqjax.firing_strengths(o, config)) for o in obs])
+    if fn == "jit":
+        f = jax.jit(fqjax.firing_strengths, static_argnums=1)
+        got = np.stack([np.asarray(f(o, config)) for o in obs])
+    else:
+        got = np.asarray(jax.vmap(lambda o: fqjax.firing_strengths(o, config))(obs))
+    np.testing.assert_allclose(got, plain, rtol=1e-6)
+    p = fqjax.default_params()
+    x = jnp.array([0.0, 1e-3, 0.5])
+    kap = jax.jit(fqjax.accuracy)(x, p) if fn == "jit" else jax.vmap(
+        lambda v: fqjax.accuracy(v, p))(x)
+    np.testing.assert_allclose(kap, [float(fqjax.accuracy(v, p)) for v in x], rtol=1e-6)
+
+
+@pytest.mark.parametrize("extra", [{"best": "retest"}, {"start": "random"},
+                                   {"selection": "egreedy", "ga_period": "step"}])
+def test_protocol_options_run(extra):
+    r = fqjax.train(0, CFG.replace(**extra), num_learners=3)
+    assert np.all(np.isfinite(r.state.q)) and np.all(np.isfinite(r.state.fitness))
+    assert r.best_fcs.shape == (3, 27)
+
+
+def test_rollout_and_test_fcs(result):
+    roll = fqjax.rollout(ChaseBall(), result.best_fcs[0], (50.0, 110.0, -0.52))
+    assert roll.poses.shape == (101, 3) and roll.commands.shape == (100,)
+    assert int(roll.steps) == int(np.asarray(roll.alive).sum())
+    pay, suc = fqjax.test_fcs(result)
+    assert pay.shape == (7, 2) and suc.shape == (7, 2)
+    with pytest.raises(ValueError, match="shape"):
+        fqjax.rollout(ChaseBall(), np.zeros(5, np.int32), (50.0, 110.0, 0.0))
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"alpha": 1.5}, r"params.alpha = 1.5 is outside its range \(0.0, 1.0\]"),
+    ({"gamma": np.nan}, r"params.gamma = nan is not finite"),
+    ({"p_mut": -0.1}, r"params.p_mut"),
+    ({"chi": np.ones(4)}, r"params.chi must be a scalar or have shape \(3,\)"),
+    ({"nu": "x"}, r"params.nu must be numeric"),
+])
+def test_bad_params_rejected_before_compiling(change, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        fqjax.train(0, CFG, fqjax.default_params().replace(**change), num_learners=3)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"selection": "greedy"}, "Config.selection must be one of"),
+    ({"centers": ((20.0, 10.0, 30.0), (0.0, 1.0), (0.0, 1.0))}, "strictly ascending"),
+    ({"blocks": 0}, "Config.blocks must be a positive int"),
+    ({"credit": "action_set", "inference": "blend"}, "action_set"),
+])
+def test_bad_config_rejected(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        fqjax.Config(**kwargs)
+
+
+def test_bad_train_arguments():
+    with pytest.raises(ValueError, match="num_learners"):
+        fqjax.train(0, CFG, num_learners=0)
+    with pytest.raises(ValueError, match="learner_ids"):
+        fqjax.train(0, CFG, num_learners=2, learner_ids=[1, 1])
+    with pytest.raises(ValueError, match="params.env"):
+        fqjax.train(0, CFG, num_learners=1, env=ChaseBall(params=fqjax.Params().env.replace(fov=0.2)))
