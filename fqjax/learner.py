@@ -67,8 +67,8 @@ class _Tables(NamedTuple):
 
 class _Carry(NamedTuple):
     tables: _Tables
-    winners: jax.Array   # i32[rules]
-    onehot: jax.Array    # f32[rules, actions] mask of the winners
+    winners: Any         # i32[rules] (ga_period="step"; None within a fixed-winner trial)
+    onehot: Any          # f32[rules, actions] mask of the winners (likewise)
     phi: jax.Array       # f32[rules] phi(s_t)
     env_state: Any
     fired: jax.Array     # i32[rules]
@@ -139,28 +139,30 @@ def run_trial(key, state: LearnerState, pose, params, config: Config, env):
     def body(carry: _Carry, xs):
         t, noise_t = xs
         c = carry
+        # Trial mode: the winners are fixed, so they stay out of the carry.
+        w_t, onehot_t = (c.winners, c.onehot) if per_step else (winners, onehot)
         a_t, (env_state, obs, r_t, terminal) = _act(
-            c.phi, c.winners, c.onehot, env, c.env_state, params.env, noise_t, config)
+            c.phi, w_t, onehot_t, env, c.env_state, params.env, noise_t, config)
         phi_tp1 = firing_strengths(obs, config)
         if per_step:
-            mask = c.onehot > 0
+            mask = onehot_t > 0
             w_tp1 = ga.select_winners(jax.random.fold_in(k_ga, t + 1), c.tables.q,
                                       c.tables.f, params, config)
             onehot_tp1 = jax.nn.one_hot(w_tp1, n_act, dtype=jnp.float32)
-            q_w = fcs.winner_values(c.tables.q, c.onehot)
+            q_w = fcs.winner_values(c.tables.q, onehot_t)
             if config.target == "q":
                 q_next = jnp.max(c.tables.q, axis=-1)
             else:
                 q_next = fcs.winner_values(c.tables.q, onehot_tp1)
         else:
             mask = True
-            w_tp1, onehot_tp1 = c.winners, c.onehot
+            w_tp1 = onehot_tp1 = None
             q_w = c.tables.q
             q_next = jnp.maximum(qmax_other, q_w) if config.target == "q" else q_w
         q_t = fcs.q_value(c.phi, q_w)  # Eq. (3)
         q_tp1 = fcs.q_value(phi_tp1, q_next)
         active = c.phi > params.phi_min
-        credit = active & (c.winners == a_t) if config.credit == "action_set" else active
+        credit = active & (w_t == a_t) if config.credit == "action_set" else active
         tables = _learn(c.tables, mask, expand, c.phi, q_t, q_tp1, r_t, terminal,
                         credit, params, config)
         new = _Carry(tables=tables, winners=w_tp1, onehot=onehot_tp1, phi=phi_tp1,
@@ -169,7 +171,8 @@ def run_trial(key, state: LearnerState, pose, params, config: Config, env):
         frozen = jax.tree.map(lambda old, nw: jnp.where(c.done, old, nw), c, new)
         return frozen, None
 
-    carry = _Carry(tables=tables, winners=winners, onehot=onehot, phi=phi0,
+    carry = _Carry(tables=tables, winners=winners if per_step else None,
+                   onehot=onehot if per_step else None, phi=phi0,
                    env_state=env_state, fired=state.fired, done=jnp.zeros((), bool))
     carry, _ = jax.lax.scan(body, carry, (jnp.arange(env.max_steps), noise))
     tb = carry.tables
