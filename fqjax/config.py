@@ -17,7 +17,7 @@ from flax import struct
 
 from envs.chase_ball import NUM_COMMANDS, EnvParams
 
-_DEG60 = math.radians(60.0)
+_DEG20 = math.radians(20.0)
 
 #: Allowed values of every mode field of Config (the first is the default).
 MODES: dict[str, tuple[str, ...]] = {
@@ -69,7 +69,7 @@ class Config:
     """
 
     centers: tuple[tuple[float, ...], ...] = (
-        (20.0, 60.0, 120.0), (-_DEG60, 0.0, _DEG60), (-_DEG60, 0.0, _DEG60))
+        (20.0, 60.0, 120.0), (-_DEG20, 0.0, _DEG20), (-_DEG20, 0.0, _DEG20))
     membership: str = "triangle"
     tnorm: str = "product"
     inference: str = "vote"
@@ -163,10 +163,14 @@ class Params:
     env: EnvParams = dataclasses.field(default_factory=EnvParams)
 
 
-def default_params(config: Config | None = None) -> Params:
-    """The default (unbatched) params. ``f_init`` is 0.5 eta (SPEC §9)."""
+def default_params(config: Config | None = None, env=None) -> Params:
+    """The default (unbatched) params; environment numbers from ``env.params`` if given.
+
+    ``f_init`` is 0.5 eta (SPEC §9).
+    """
     del config  # the defaults do not depend on the structure today
-    return Params()
+    env_params = getattr(env, "params", None)
+    return Params() if env_params is None else Params(env=env_params)
 
 
 # (low, high, low_open, high_open) of every learner field; env fields below.

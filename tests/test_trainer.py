@@ -162,3 +162,27 @@ def test_bad_train_arguments():
         fqjax.train(0, CFG, num_learners=2, learner_ids=[1, 1])
     with pytest.raises(ValueError, match="params.env"):
         fqjax.train(0, CFG, num_learners=1, env=ChaseBall(params=fqjax.Params().env.replace(fov=0.2)))
+
+
+def chase_fcs(config):
+    """A hand-written FCS: ball LEFT -> LEFT_TURN, AHEAD -> MOVE_FORWARD, RIGHT -> RIGHT_TURN."""
+    n_d, n_b, n_g = (len(c) for c in config.centers)
+    by_ball_set = {0: 4, 1: 0, 2: 3}   # sets ascending: RIGHT, AHEAD, LEFT
+    return np.array([by_ball_set[(m // n_g) % n_b] for m in range(n_d * n_b * n_g)], np.int32)
+
+
+def test_default_partitions_can_express_chase_ball():
+    """The default FCS structure can solve the task: a hand-written chase FCS gets
+    behind the ball from both test poses in (nearly) every noisy rollout. (With the
+    first-draft +-60 deg angle centres it succeeded in 0 of 200: the fuzzy vote
+    switches from turning to forward at half the centre, 30 deg, outside the 20 deg
+    behind-the-ball cone.)"""
+    from fqjax.greedy import play
+    config, env = fqjax.Config(), ChaseBall()
+    params = fqjax.default_params()
+    w = jnp.asarray(chase_fcs(config))
+    test = jax.jit(jax.vmap(lambda k, pose: play(k, w, pose, params, config, env),
+                            in_axes=(0, None)))
+    for i, pose in enumerate(env.test_poses):
+        r = test(jax.random.split(jax.random.PRNGKey(i), 100), jnp.asarray(pose))
+        assert np.mean(r.success) >= 0.95, (i, np.mean(r.success))
