@@ -23,6 +23,7 @@ from envs.chase_ball import (  # noqa: E402
     NUM_COMMANDS,
     OBS_NAMES,
     PAPER_POSES,
+    RESET_NOISE_SIZE,
     ChaseBall,
     EnvParams,
     EnvState,
@@ -39,7 +40,7 @@ from envs.chase_ball import (  # noqa: E402
 _brax_envs.register_environment("chase_ball", ChaseBall)
 
 __all__ = [
-    "COMMANDS", "NOISE_SIZE", "NUM_COMMANDS", "OBS_NAMES", "PAPER_POSES", "ChaseBall",
+    "COMMANDS", "NOISE_SIZE", "NUM_COMMANDS", "OBS_NAMES", "PAPER_POSES", "RESET_NOISE_SIZE", "ChaseBall",
     "EnvParams", "EnvState", "command_index", "command_velocities", "payoff",
     "random_pose", "reset_to", "step_command", "step_velocity", "wrap_angle",
 ]

@@ -47,10 +47,13 @@ the learner's inputs go through the camera model. Every number above is a leaf
 of :class:`EnvParams`, so a batch of environments can differ in any of them.
 
 The functional core (``reset_to``, ``step_command``, ``step_velocity``,
-``payoff``) is pure and takes its noise as an explicit ``f32[NOISE_SIZE]`` vector
-of standard normals, so a trainer can draw a whole trial's noise at once. The
-:class:`ChaseBall` brax ``Env`` wraps it with default params and keeps its noise
-key in ``state.info["rng"]``.
+``payoff``) is pure and takes its noise as explicit arrays of standard normals
+(``f32[RESET_NOISE_SIZE]`` at reset, ``f32[NOISE_SIZE]`` per step), so a trainer
+can draw a whole trial's noise at once. It is written for one environment, and
+every array may also carry trailing batch axes (pose ``f32[3, B...]``, params
+leaves ``[B...]``), so a trainer can step a batch with the batch axis last and
+no ``vmap``. The :class:`ChaseBall` brax ``Env`` wraps it with default params and
+keeps its noise key in ``state.info["rng"]``.
 """
 from __future__ import annotations
 
@@ -65,6 +68,7 @@ COMMANDS = ("MOVE_FORWARD", "LEFT_FORWARD", "RIGHT_FORWARD", "LEFT_TURN", "RIGHT
 NUM_COMMANDS = len(COMMANDS)
 OBS_NAMES = ("distance", "ball_angle", "goal_angle")
 NOISE_SIZE = 5  # standard normals per step: speed, heading, d, theta_b, theta_g
+RESET_NOISE_SIZE = 3  # standard normals at reset: d, theta_b, theta_g
 PAPER_POSES = ((50.0, 110.0, math.radians(-30.0)), (30.0, 140.0, math.radians(40.0)))
 
 
@@ -101,18 +105,23 @@ class EnvParams:
 class EnvState:
     """True world state (brax's ``pipeline_state``)."""
 
-    pose: jax.Array      # f32[3]  robot x, y (cm), heading (rad)
-    memory: jax.Array    # f32[3]  last seen (d, theta_b, theta_g)
-    unseen: jax.Array    # i32[2]  steps since the ball / the goal were seen
-    t: jax.Array         # i32[]   steps taken this trial
-    d0: jax.Array        # f32[]   distance to p* at reset
-    terminal: jax.Array  # bool[]  the true distance fell below d_near
-    success: jax.Array   # bool[]  terminal and behind the ball
+    pose: jax.Array       # f32[3]  robot x, y (cm), heading (rad)
+    memory: jax.Array     # f32[3]  last seen (d, theta_b, theta_g)
+    unseen: jax.Array     # i32[2]  steps since the ball / the goal were seen
+    t: jax.Array          # i32[]   steps taken this trial
+    d0: jax.Array         # f32[]   distance to p* at reset
+    potential: jax.Array  # f32[]   Phi of the current true state (reward shaping)
+    terminal: jax.Array   # bool[]  the true distance fell below d_near
+    success: jax.Array    # bool[]  terminal and behind the ball
 
 
 def wrap_angle(a):
-    """Wraps angles to (-pi, pi]."""
-    return jnp.pi - jnp.mod(jnp.pi - a, 2.0 * jnp.pi)
+    """Wraps angles to (-pi, pi]: ``a - 2 pi ceil((a - pi) / 2 pi)``.
+
+    (A ``ceil`` vectorises on XLA:CPU; ``mod`` there calls ``fmodf`` per element.)
+    """
+    two_pi = jnp.float32(2.0 * math.pi)
+    return a - two_pi * jnp.ceil((a - jnp.float32(math.pi)) / two_pi)
 
 
 def command_velocities(params: EnvParams):
@@ -153,15 +162,19 @@ def _read(value, noise3, scale, params: EnvParams):
     return jnp.stack([jnp.maximum(d, 0.0), wrap_angle(tb), wrap_angle(tg)])
 
 
-def reset_to(key, pose, params: EnvParams):
-    """Starts a trial from ``pose`` f32[3]. Returns (EnvState, obs f32[3])."""
+def reset_to(pose, params: EnvParams, noise):
+    """Starts a trial from ``pose`` f32[3]; ``noise`` f32[RESET_NOISE_SIZE] normals.
+
+    Returns (EnvState, obs f32[3]).
+    """
     pose = jnp.asarray(pose, jnp.float32)
     rel, dstar = _true_relative(pose, params)
-    noise3 = jax.random.normal(key, (3,), jnp.float32)
-    obs = _read(rel, noise3, jnp.ones(3, jnp.float32), params)
-    state = EnvState(pose=pose, memory=obs, unseen=jnp.zeros(2, jnp.int32),
-                     t=jnp.zeros((), jnp.int32), d0=dstar,
-                     terminal=jnp.zeros((), bool), success=jnp.zeros((), bool))
+    obs = _read(rel, noise, jnp.ones((3,), jnp.float32), params)
+    batch = rel.shape[1:]
+    state = EnvState(pose=pose, memory=obs, unseen=jnp.zeros((2,) + batch, jnp.int32),
+                     t=jnp.zeros(batch, jnp.int32), d0=dstar,
+                     potential=_potential(rel, dstar),
+                     terminal=jnp.zeros(batch, bool), success=jnp.zeros(batch, bool))
     return state, obs
 
 
@@ -180,7 +193,6 @@ def step_velocity(state: EnvState, v, w, params: EnvParams, noise):
     y = jnp.clip(y + speed * params.dt * jnp.sin(hm), 0.0, params.field_height)
     pose = jnp.stack([x, y, wrap_angle(h + dh)])
 
-    rel0, dstar0 = _true_relative(state.pose, params)
     rel, dstar = _true_relative(pose, params)
     # Camera: the ball (d, theta_b) and the goal (theta_g) are seen inside the fov.
     seen = jnp.stack([jnp.abs(rel[1]) <= params.fov, jnp.abs(rel[2]) <= params.fov])
@@ -196,18 +208,23 @@ def step_velocity(state: EnvState, v, w, params: EnvParams, noise):
     behind = (jnp.abs(rel[1]) < params.behind_ball_angle) & (
         jnp.abs(wrap_angle(rel[2] - rel[1])) < params.behind_goal_angle)
     success = terminal & behind
-    reward = _potential(rel, dstar) - _potential(rel0, dstar0)
+    potential = _potential(rel, dstar)
+    reward = potential - state.potential
     reward = reward + params.success_bonus * success.astype(jnp.float32)
     new = EnvState(pose=pose, memory=memory, unseen=unseen.astype(jnp.int32),
-                   t=state.t + 1, d0=state.d0, terminal=terminal, success=success)
+                   t=state.t + 1, d0=state.d0, potential=potential,
+                   terminal=terminal, success=success)
     return new, obs, reward, terminal
 
 
 def step_command(state: EnvState, command, params: EnvParams, noise):
     """One control step with command index ``command`` (see COMMANDS)."""
-    onehot = jax.nn.one_hot(command, NUM_COMMANDS, dtype=jnp.float32)
+    command = jnp.asarray(command)
+    k = jnp.arange(NUM_COMMANDS).reshape((NUM_COMMANDS,) + (1,) * command.ndim)
+    onehot = (command[None] == k).astype(jnp.float32)  # f32[6, B...], no gather
     vs, ws = command_velocities(params)
-    return step_velocity(state, jnp.sum(onehot * vs), jnp.sum(onehot * ws), params, noise)
+    return step_velocity(state, jnp.sum(onehot * vs, axis=0), jnp.sum(onehot * ws, axis=0),
+                         params, noise)
 
 
 def payoff(state: EnvState, params: EnvParams, max_steps: int):
@@ -218,13 +235,12 @@ def payoff(state: EnvState, params: EnvParams, max_steps: int):
     return jnp.where(state.success, fast, progress)
 
 
-def random_pose(key, params: EnvParams):
-    """A uniform random start pose left of the ball, at least 2 d_near away from it."""
-    k1, k2 = jax.random.split(key)
-    u = jax.random.uniform(k1, (2,), jnp.float32)
+def random_pose(u, params: EnvParams):
+    """A uniform random start pose left of the ball, at least 2 d_near away from it,
+    from ``u`` f32[3] uniforms in [0, 1)."""
     x = u[0] * jnp.maximum(params.ball_x - 2.0 * params.d_near, 1.0)
     y = u[1] * params.field_height
-    h = jax.random.uniform(k2, (), jnp.float32, -jnp.pi, jnp.pi)
+    h = (2.0 * u[2] - 1.0) * jnp.pi
     return jnp.stack([x, y, h])
 
 
@@ -274,13 +290,14 @@ class ChaseBall(brax_base.Env):
 
     def start_pose(self, key):
         if self.start == "random":
-            return random_pose(key, self.params)
+            return random_pose(jax.random.uniform(key, (3,), jnp.float32), self.params)
         poses = jnp.asarray(PAPER_POSES, jnp.float32)
         return jnp.where(jax.random.bernoulli(key), poses[1], poses[0])
 
     def reset(self, rng: jax.Array) -> brax_base.State:
         k_pose, k_obs, k_next = jax.random.split(rng, 3)
-        es, obs = reset_to(k_obs, self.start_pose(k_pose), self.params)
+        noise = jax.random.normal(k_obs, (RESET_NOISE_SIZE,), jnp.float32)
+        es, obs = reset_to(self.start_pose(k_pose), self.params, noise)
         zero = jnp.zeros((), jnp.float32)
         return brax_base.State(pipeline_state=es, obs=obs, reward=zero, done=zero,
                                metrics={"success": zero, "payoff": zero},
@@ -301,10 +318,11 @@ class ChaseBall(brax_base.Env):
     # The functional core, as methods, so a trainer can take any env with this
     # interface. Numbers come from the ``params`` argument, not ``self.params``.
     noise_size = NOISE_SIZE
+    reset_noise_size = RESET_NOISE_SIZE
 
     @staticmethod
-    def reset_to(key, pose, params: EnvParams):
-        return reset_to(key, pose, params)
+    def reset_to(pose, params: EnvParams, noise):
+        return reset_to(pose, params, noise)
 
     @staticmethod
     def step_command(state, command, params: EnvParams, noise):
@@ -325,8 +343,8 @@ class ChaseBall(brax_base.Env):
     test_poses = PAPER_POSES
 
     @staticmethod
-    def random_pose(key, params: EnvParams):
-        return random_pose(key, params)
+    def random_pose(u, params: EnvParams):
+        return random_pose(u, params)
 
     @property
     def observation_size(self) -> int:

@@ -1,8 +1,9 @@
 """The niching GA that picks each rule's winner, and the selection modes (SPEC §3).
 
 One sub-population per rule: its K candidate actions. Written for one learner
-(all rules at once, since the rules' sub-populations are independent); random
-numbers come in as uniforms so each operator is a pure, branch-free function.
+(all rules at once, since the rules' sub-populations are independent; rule axis
+0, action axis 1, optional trailing batch axes); random numbers come in as
+uniforms so each operator is a pure, branch-free function.
 """
 from __future__ import annotations
 
@@ -13,18 +14,19 @@ from fqjax.config import Config
 
 
 def roulette(u, weights):
-    """Roulette-wheel index ``i32[...]`` from ``u`` in [0, 1) and weights ``f32[..., K]``.
+    """Roulette-wheel index ``i32[rules, B...]`` from ``u`` f32[rules, B...] in [0, 1)
+    and weights ``f32[rules, K, B...]``.
 
     Non-finite and negative weights count as 0; if a row's weights are all 0 the
     wheel is uniform. A zero-weight individual is never chosen otherwise, and a
     NaN fitness can never be selected.
     """
     w = jnp.where(jnp.isfinite(weights) & (weights > 0.0), weights, 0.0)
-    w = jnp.where(jnp.sum(w, axis=-1, keepdims=True) > 0.0, w, 1.0)
-    cum = jnp.cumsum(w, axis=-1)
-    idx = jnp.sum(cum <= (u * cum[..., -1])[..., None], axis=-1)
-    k = jnp.arange(w.shape[-1])
-    last_positive = jnp.max(jnp.where(w > 0.0, k, 0), axis=-1)
+    w = jnp.where(jnp.sum(w, axis=1, keepdims=True) > 0.0, w, 1.0)
+    cum = jnp.cumsum(w, axis=1)
+    idx = jnp.sum(cum <= (u * cum[:, -1])[:, None], axis=1)
+    k = jnp.arange(w.shape[1]).reshape((1, -1) + (1,) * (w.ndim - 2))
+    last_positive = jnp.max(jnp.where(w > 0.0, k, 0), axis=1)
     return jnp.minimum(idx, last_positive).astype(jnp.int32)
 
 
@@ -40,21 +42,27 @@ def mutate(u_flip, u_pick, winners, p_mut, k: int):
 
 def xcs_weights(fitness, q, xcs_eps):
     """XCS-style roulette weights ``f_m^k (q_m^k - min_k q_m^k + eps)`` (SPEC §9)."""
-    return fitness * (q - jnp.min(q, axis=-1, keepdims=True) + xcs_eps)
+    return fitness * (q - jnp.min(q, axis=1, keepdims=True) + xcs_eps)
 
 
-def select_winners(key, q, fitness, params, config: Config):
+def draw_uniforms(key, num_rules: int):
+    """The GA's random numbers for one learner: ``f32[3, rules]`` (wheel, flip, pick)."""
+    return jax.random.uniform(key, (3, num_rules), jnp.float32)
+
+
+def select_winners(u, q, fitness, params, config: Config):
     """New winners ``i32[rules]`` for every rule, by ``config.selection``.
+
+    ``u`` is ``f32[3, rules]`` uniforms (:func:`draw_uniforms`).
 
     ``paper``: w_m ~ roulette over the accuracy fitness f_m (Section III), then
     mutation with probability p_m. ``xcs``: roulette over fitness x shifted q, then
     mutation. ``egreedy`` (strength-based FQL, Section II): argmax_k q_m^k (ties to
     the lowest index), or with probability epsilon a uniformly random action.
     """
-    u = jax.random.uniform(key, (3,) + q.shape[:-1], jnp.float32)
-    k = q.shape[-1]
+    k = q.shape[1]
     if config.selection == "egreedy":
-        greedy = jnp.argmax(q, axis=-1).astype(jnp.int32)
+        greedy = jnp.argmax(q, axis=1).astype(jnp.int32)
         return mutate(u[1], u[2], greedy, params.epsilon, k)
     weights = fitness if config.selection == "paper" else xcs_weights(fitness, q, params.xcs_eps)
     return mutate(u[1], u[2], roulette(u[0], weights), params.p_mut, k)

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from fqjax.config import Config, Params, default_params
+from fqjax.fcs import one_hot
 from fqjax.fuzzy import firing_strengths
 from fqjax.learner import _act
 
@@ -25,8 +26,9 @@ def play(key, winners, pose, params: Params, config: Config, env) -> Rollout:
     """Runs the FCS ``winners`` i32[rules] greedily (fixed winners) from ``pose``."""
     k_reset, k_noise = jax.random.split(key)
     winners = jnp.asarray(winners, jnp.int32)
-    onehot = jax.nn.one_hot(winners, config.num_actions, dtype=jnp.float32)
-    es0, obs0 = env.reset_to(k_reset, pose, params.env)
+    onehot = one_hot(winners, config.num_actions)
+    es0, obs0 = env.reset_to(pose, params.env, jax.random.normal(
+        k_reset, (env.reset_noise_size,), jnp.float32))
     noise = jax.random.normal(k_noise, (env.max_steps, env.noise_size), jnp.float32)
 
     def body(carry, noise_t):

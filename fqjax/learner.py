@@ -3,8 +3,14 @@
 ``init`` builds a :class:`LearnerState`; ``run_trial`` plays one trial from a
 start pose and learns on-line, composing the equation modules:
 fuzzy inference (Eq. 2, 3), SARSA(lambda) (Eqs. 5, 6, 7, 12), accuracy and
-fitness (Eqs. 9, 10) and the GA (Section III). Everything is written for one
-learner; the trainer batches learners with ``jax.vmap``.
+fitness (Eqs. 9, 10) and the GA (Section III).
+
+Everything is written for one learner. ``run_trial`` = ``draw_trial`` (the
+trial's random numbers, from the learner's key) + ``trial`` (the rest, pure
+arithmetic). ``trial`` also accepts every array with trailing batch axes
+(``q: f32[rules, actions, N]``, params leaves ``f32[N]``), which is how the
+trainer steps N learners with the learner axis last and contiguous; ``vmap``
+over ``run_trial`` gives the same numbers.
 
 Within a trial with ``ga_period="trial"`` the winners are fixed, so only the
 winners' column of each table can change: the trial works on those columns
@@ -14,19 +20,19 @@ With ``ga_period="step"`` the full tables are updated every step.
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from fqjax import fitness as acc
 from fqjax import fcs, ga, sarsa
+from fqjax import fitness as acc
 from fqjax.config import Config
 from fqjax.fuzzy import firing_strengths
 
 # fold_in tags of the per-learner random streams.
-TAG_TRIAL, TAG_TEST, TAG_INIT = 1, 2, 3
+TAG_TRIAL, TAG_TEST, TAG_INIT, TAG_POSE = 1, 2, 3, 7
 
 
 @struct.dataclass
@@ -44,7 +50,16 @@ class TrialOutput(NamedTuple):
     payoff: jax.Array   # f32[]  normalised trial payoff in [0, 1]
     success: jax.Array  # bool[] got behind the ball
     steps: jax.Array    # i32[]  environment steps the trial took
-    winners: jax.Array  # i32[rules] the FCS used (at the trial's start)
+    winners: jax.Array  # i32[rules] the FCS used (chosen at the trial's start)
+
+
+class TrialRandoms(NamedTuple):
+    """A trial's random numbers (drawn per learner from its trial key)."""
+
+    u_ga: jax.Array         # f32[3, rules]          GA uniforms at the trial start
+    reset_noise: jax.Array  # f32[RESET_NOISE_SIZE]   sensing noise at reset
+    noise: jax.Array        # f32[max_steps, NOISE_SIZE] per-step noise
+    u_pose: jax.Array       # f32[3]                 uniforms for a random start pose
 
 
 def init(key, params, config: Config) -> LearnerState:
@@ -56,6 +71,26 @@ def init(key, params, config: Config) -> LearnerState:
                         fitness=jnp.full(shape, params.f_init, jnp.float32),
                         winners=winners.astype(jnp.int32),
                         fired=jnp.zeros(shape[:1], jnp.int32))
+
+
+def trial_keys(key):
+    """(k_ga, k_reset, k_noise) of a trial key."""
+    return jax.random.split(key, 3)
+
+
+def draw_trial(key, config: Config, env) -> TrialRandoms:
+    """Every random number a trial needs, for one learner."""
+    k_ga, k_reset, k_noise = trial_keys(key)
+    return TrialRandoms(
+        u_ga=ga.draw_uniforms(k_ga, config.num_rules),
+        reset_noise=jax.random.normal(k_reset, (env.reset_noise_size,), jnp.float32),
+        noise=jax.random.normal(k_noise, (env.max_steps, env.noise_size), jnp.float32),
+        u_pose=jax.random.uniform(jax.random.fold_in(key, TAG_POSE), (3,), jnp.float32))
+
+
+def step_uniforms(k_ga, t, config: Config):
+    """GA uniforms of step t with ``ga_period="step"`` (winners for s_{t+1})."""
+    return ga.draw_uniforms(jax.random.fold_in(k_ga, t + 1), config.num_rules)
 
 
 class _Tables(NamedTuple):
@@ -81,7 +116,7 @@ def _act(phi, winners, onehot, env, env_state, env_params, noise, config: Config
         v_all, w_all = env.command_velocities(env_params)
         v, w = fcs.blend(phi, onehot, v_all, w_all)
         out = env.step_velocity(env_state, v, w, env_params, noise)
-        return jnp.full((), -1, jnp.int32), out
+        return jnp.full(phi.shape[1:], -1, jnp.int32), out
     if config.inference == "max":
         a = fcs.max_rule(phi, winners)
     else:
@@ -107,22 +142,22 @@ def _learn(tables: _Tables, mask, expand, phi_t, q_t, q_tp1, r_t, terminal,
     return _Tables(q=q, dq=dq, f=f, e=e)
 
 
-def run_trial(key, state: LearnerState, pose, params, config: Config, env):
+def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, params,
+          config: Config, env):
     """Plays and learns one trial from ``pose``; returns (LearnerState, TrialOutput).
 
-    The GA (or egreedy's choice) picks the winners at the start (``ga_period=
-    "trial"``), or before every step (``"step"``). Traces start at 0. The trial
-    runs ``env.max_steps`` steps; once the environment is terminal the learner is
-    frozen (``where``), so every learner in a batch runs the same loop.
+    ``ga_uniforms(t)`` gives the GA uniforms of step t (used with
+    ``ga_period="step"``). The GA (or egreedy's choice) picks the winners at the
+    start (``ga_period="trial"``), or before every step (``"step"``). Traces start
+    at 0. The trial runs ``env.max_steps`` steps; once the environment is terminal
+    the learner is frozen (``where``), so every learner in a batch runs the same loop.
     """
-    k_ga, k_reset, k_noise = jax.random.split(key, 3)
-    n_rules, n_act = state.q.shape
+    n_act = state.q.shape[1]
     per_step = config.ga_period == "step"
-    winners = ga.select_winners(k_ga, state.q, state.fitness, params, config)
-    onehot = jax.nn.one_hot(winners, n_act, dtype=jnp.float32)
-    env_state, obs = env.reset_to(k_reset, pose, params.env)
+    winners = ga.select_winners(rand.u_ga, state.q, state.fitness, params, config)
+    onehot = fcs.one_hot(winners, n_act)
+    env_state, obs = env.reset_to(pose, params.env, rand.reset_noise)
     phi0 = firing_strengths(obs, config)
-    noise = jax.random.normal(k_noise, (env.max_steps, env.noise_size), jnp.float32)
 
     if per_step:
         tables = _Tables(q=state.q, dq=state.dq, f=state.fitness, e=jnp.zeros_like(state.q))
@@ -131,10 +166,10 @@ def run_trial(key, state: LearnerState, pose, params, config: Config, env):
     else:
         col = lambda t: fcs.winner_values(t, onehot)  # noqa: E731
         tables = _Tables(q=col(state.q), dq=col(state.dq), f=col(state.fitness),
-                         e=jnp.zeros((n_rules,), jnp.float32))
+                         e=jnp.zeros_like(phi0))
         expand = lambda x: x  # noqa: E731
         # max over the non-winner actions, fixed during the trial (for target="q").
-        qmax_other = jnp.max(jnp.where(onehot > 0, -jnp.inf, state.q), axis=-1)
+        qmax_other = jnp.max(jnp.where(onehot > 0, -jnp.inf, state.q), axis=1)
 
     def body(carry: _Carry, xs):
         t, noise_t = xs
@@ -146,12 +181,11 @@ def run_trial(key, state: LearnerState, pose, params, config: Config, env):
         phi_tp1 = firing_strengths(obs, config)
         if per_step:
             mask = onehot_t > 0
-            w_tp1 = ga.select_winners(jax.random.fold_in(k_ga, t + 1), c.tables.q,
-                                      c.tables.f, params, config)
-            onehot_tp1 = jax.nn.one_hot(w_tp1, n_act, dtype=jnp.float32)
+            w_tp1 = ga.select_winners(ga_uniforms(t), c.tables.q, c.tables.f, params, config)
+            onehot_tp1 = fcs.one_hot(w_tp1, n_act)
             q_w = fcs.winner_values(c.tables.q, onehot_t)
             if config.target == "q":
-                q_next = jnp.max(c.tables.q, axis=-1)
+                q_next = jnp.max(c.tables.q, axis=1)
             else:
                 q_next = fcs.winner_values(c.tables.q, onehot_tp1)
         else:
@@ -173,8 +207,9 @@ def run_trial(key, state: LearnerState, pose, params, config: Config, env):
 
     carry = _Carry(tables=tables, winners=winners if per_step else None,
                    onehot=onehot if per_step else None, phi=phi0,
-                   env_state=env_state, fired=state.fired, done=jnp.zeros((), bool))
-    carry, _ = jax.lax.scan(body, carry, (jnp.arange(env.max_steps), noise))
+                   env_state=env_state, fired=state.fired,
+                   done=jnp.zeros(phi0.shape[1:], bool))
+    carry, _ = jax.lax.scan(body, carry, (jnp.arange(env.max_steps), rand.noise))
     tb = carry.tables
     if per_step:
         q, dq, f = tb.q, tb.dq, tb.f
@@ -187,3 +222,11 @@ def run_trial(key, state: LearnerState, pose, params, config: Config, env):
     out = TrialOutput(payoff=env.payoff(es, params.env), success=es.success, steps=es.t,
                       winners=winners)
     return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners, fired=carry.fired), out
+
+
+def run_trial(key, state: LearnerState, pose, params, config: Config, env):
+    """One trial of one learner from its trial ``key`` (see :func:`trial`)."""
+    rand = draw_trial(key, config, env)
+    k_ga = trial_keys(key)[0]
+    return trial(rand, lambda t: step_uniforms(k_ga, t, config), state, pose, params,
+                 config, env)

@@ -2,10 +2,17 @@
 
 ``train`` runs ``config.blocks`` blocks of ``config.trials_per_block`` trials
 (SPEC §4) for ``num_learners`` independent learners. One compiled program plays
-one block for the whole batch (learners ``vmap``-ed, trials and steps
-``lax.scan``-ed); a host loop calls it once per block, which is where progress is
-reported. Learner i's randomness is ``fold_in(key, learner_ids[i])``, so its
-results depend only on its own id and params: not on N or its batch position.
+one block for the whole batch (trials and steps ``lax.scan``-ed); a host loop
+calls it once per block, which is where progress is reported. Learner i's
+randomness is ``fold_in(key, learner_ids[i])``, so its results depend only on its
+own id and params: not on N or its batch position.
+
+Layout: the public API has the learner axis first. Inside the compiled program
+the learner state lives with the learner axis *last* (``q: f32[rules, actions,
+N]``): the per-learner functions of ``learner.trial`` run directly on those
+arrays (their semantic axes lead, batch axes trail), so every elementwise op and
+every reduction over rules runs along contiguous learners. Only the random
+numbers are drawn per learner (``vmap`` over keys) and moved to the last axis.
 """
 from __future__ import annotations
 
@@ -19,7 +26,8 @@ import numpy as np
 
 from envs.chase_ball import ChaseBall, EnvParams
 from fqjax.config import Config, Params, default_params, validate_params
-from fqjax.learner import TAG_TEST, TAG_TRIAL, LearnerState, init, run_trial
+from fqjax.learner import (TAG_TEST, TAG_TRIAL, LearnerState, draw_trial, init,
+                           step_uniforms, trial, trial_keys)
 from fqjax.greedy import play
 
 
@@ -96,38 +104,55 @@ def _check_env(env, params: Params, config: Config):
                          "(fqjax.default_params(config, env) copies env.params)")
 
 
-def start_pose(key, t, params: Params, config: Config, env):
+def start_pose(u_pose, t, params: Params, config: Config, env):
     """The start pose of trial t: the test poses alternating, or a random pose."""
     if config.start == "random":
-        return env.random_pose(jax.random.fold_in(key, 7), params.env)
+        return env.random_pose(u_pose, params.env)
     poses = jnp.asarray(env.test_poses, jnp.float32)
-    return poses[0] + (poses[1] - poses[0]) * (t % 2).astype(jnp.float32)
+    pose = poses[0] + (poses[1] - poses[0]) * (t % 2).astype(jnp.float32)
+    return jnp.broadcast_to(pose.reshape((3,) + (1,) * (u_pose.ndim - 1)),
+                            (3,) + u_pose.shape[1:])
+
+
+def to_last(tree):
+    """Moves every leaf's leading (learner) axis to the end."""
+    return jax.tree.map(lambda x: jnp.moveaxis(x, 0, -1), tree)
+
+
+def to_first(tree):
+    """Moves every leaf's last (learner) axis to the front."""
+    return jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), tree)
 
 
 @functools.lru_cache(maxsize=64)
 def _programs(config: Config, env):
-    """The jitted (init, block, retest) programs for one (config, env)."""
+    """The jitted (init, block, test) programs for one (config, env).
+
+    ``init`` and ``block`` take and return the learner state learner-last.
+    """
 
     def init_all(keys, params):
-        return jax.vmap(lambda k, p: init(k, p, config))(keys, params)
-
-    def learner_block(lkey, state, block, params):
-        def trial(carry, j):
-            state = carry
-            t = block * config.trials_per_block + j
-            tkey = jax.random.fold_in(jax.random.fold_in(lkey, TAG_TRIAL), t)
-            pose = start_pose(tkey, t, params, config, env)
-            state, out = run_trial(tkey, state, pose, params, config, env)
-            return state, (out.payoff, out.success, out.steps, out.winners)
-
-        state, outs = jax.lax.scan(trial, state, jnp.arange(config.trials_per_block))
-        return state, BlockOutput(*outs)
+        return to_last(jax.vmap(lambda k, p: init(k, p, config))(keys, params))
 
     def block_all(keys, state, block, params):
-        return jax.vmap(learner_block, in_axes=(0, 0, None, 0))(keys, state, block, params)
+        params_last = to_last(params)
+
+        def one_trial(state, j):
+            t = block * config.trials_per_block + j
+            tkeys = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, TAG_TRIAL), t))(keys)
+            rand = to_last(jax.vmap(lambda k: draw_trial(k, config, env))(tkeys))
+            k_ga = jax.vmap(lambda k: trial_keys(k)[0])(tkeys)
+            ga_u = lambda s: to_last(jax.vmap(lambda k: step_uniforms(k, s, config))(k_ga))  # noqa: E731
+            pose = start_pose(rand.u_pose, t, params_last, config, env)
+            state, out = trial(rand, ga_u, state, pose, params_last, config, env)
+            return state, (out.payoff, out.success, out.steps, out.winners)
+
+        state, outs = jax.lax.scan(one_trial, state, jnp.arange(config.trials_per_block))
+        # outs: [trials, N] and [trials, rules, N] -> learner-first for the host.
+        return state, BlockOutput(*(jnp.moveaxis(o, -1, 0) for o in outs))
 
     def test_all(keys, winners, params):
-        """Greedy payoff i32[N, F, poses] of F FCSs per learner from each test pose."""
+        """Greedy payoff f32[N, F, poses] of F FCSs per learner from each test pose."""
         poses = jnp.asarray(env.test_poses, jnp.float32)
 
         def one(lkey, fcs_set, p):
@@ -210,7 +235,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
     cat = lambda name: np.concatenate([getattr(o, name) for o in outs], axis=1)  # noqa: E731
     return Result(payoff=cat("payoff"), success=cat("success"), steps=cat("steps"),
                   best_fcs=last.winners[rows, best_j], best_payoff=score[rows, best_j],
-                  state=jax.device_get(state), config=config, params=jax.device_get(pb),
+                  state=jax.tree.map(lambda x: np.moveaxis(x, -1, 0), jax.device_get(state)),
+                  config=config, params=jax.device_get(pb),
                   key=np.asarray(root), learner_ids=ids)
 
 

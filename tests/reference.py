@@ -17,7 +17,7 @@ PAPER_POSES = ((50.0, 110.0, math.radians(-30.0)), (30.0, 140.0, math.radians(40
 
 
 def wrap(a):
-    return F(np.pi) - np.mod(F(np.pi) - a, F(2 * np.pi))
+    return a - F(2 * np.pi) * np.ceil((a - F(np.pi)) / F(2 * np.pi))
 
 
 def memberships(x, centers, shape="triangle", plateau=0.2):

@@ -55,7 +55,7 @@ def test_commands_move_as_documented():
     pose = jnp.array([100.0, 50.0, 0.0])
     for k, (dx, dh) in enumerate([(4.0, 0), (3.0, 4 * DEG), (3.0, -4 * DEG), (0, 9 * DEG),
                                   (0, -9 * DEG), (0, 0)]):
-        s, _ = envs.reset_to(jax.random.PRNGKey(0), pose, QUIET)
+        s, _ = envs.reset_to(pose, QUIET, jnp.zeros(3))
         s, _, _, _ = envs.step_command(s, k, QUIET, noise)
         dist = float(jnp.hypot(s.pose[0] - 100.0, s.pose[1] - 50.0))
         assert dist == pytest.approx(dx, abs=1e-4), k
@@ -64,21 +64,21 @@ def test_commands_move_as_documented():
 
 def test_test_poses_need_opposite_turns():
     for pose, sign, deg in zip(PAPER_POSES, (+1, -1), (42, 50)):
-        _, obs = envs.reset_to(jax.random.PRNGKey(0), jnp.array(pose), QUIET)
+        _, obs = envs.reset_to(jnp.array(pose), QUIET, jnp.zeros(3))
         assert np.sign(float(obs[1])) == sign
         assert abs(float(obs[1])) / DEG == pytest.approx(deg, abs=1.0)
 
 
 def test_success_reward_and_payoff():
     # Start just behind the ball, facing it and the goal: one step forward succeeds.
-    s, _ = envs.reset_to(jax.random.PRNGKey(0), jnp.array([97.0, 125.0, 0.0]), QUIET)
+    s, _ = envs.reset_to(jnp.array([97.0, 125.0, 0.0]), QUIET, jnp.zeros(3))
     s, obs, r, term = envs.step_command(s, 0, QUIET, jnp.zeros(5))
     assert bool(term) and bool(s.success)
     # +1 for success; the step took the robot from 2 cm before p* to 6 cm past it.
     assert float(r) == pytest.approx(1.0 - 0.04, abs=1e-5)
     assert float(envs.payoff(s, QUIET, 100)) == pytest.approx(1 - 0.5 / 100)
     # From the wrong side: terminal but no success, payoff from progress only.
-    s, _ = envs.reset_to(jax.random.PRNGKey(0), jnp.array([143.0, 125.0, math.pi]), QUIET)
+    s, _ = envs.reset_to(jnp.array([143.0, 125.0, math.pi]), QUIET, jnp.zeros(3))
     s, _, r, term = envs.step_command(s, 0, QUIET, jnp.zeros(5))
     assert bool(term) and not bool(s.success) and float(r) < 1.0
     assert 0.0 <= float(envs.payoff(s, QUIET, 100)) <= 0.5
@@ -86,7 +86,7 @@ def test_success_reward_and_payoff():
 
 def test_potential_reward_telescopes():
     env_params = QUIET
-    s, _ = envs.reset_to(jax.random.PRNGKey(0), jnp.array(PAPER_POSES[0]), env_params)
+    s, _ = envs.reset_to(jnp.array(PAPER_POSES[0]), env_params, jnp.zeros(3))
     total = 0.0
     s0 = s
     for k in [3, 3, 0, 0, 0, 1, 0]:
@@ -100,17 +100,16 @@ def test_potential_reward_telescopes():
 def test_camera_holds_last_seen_value():
     p = QUIET
     # Pose A: the ball is 42 deg left, outside the +-28 deg view.
-    s, obs0 = envs.reset_to(jax.random.PRNGKey(0), jnp.array(PAPER_POSES[0]), p)
+    s, obs0 = envs.reset_to(jnp.array(PAPER_POSES[0]), p, jnp.zeros(3))
     s, obs1, _, _ = envs.step_command(s, 0, p, jnp.zeros(5))   # move forward, ball unseen
     assert float(obs1[1]) == pytest.approx(float(obs0[1]))     # held
     assert int(s.unseen[0]) == 1
-    s_off, _ = envs.reset_to(jax.random.PRNGKey(0), jnp.array(PAPER_POSES[0]),
-                             p.replace(camera=False))
+    s_off, _ = envs.reset_to(jnp.array(PAPER_POSES[0]), p.replace(camera=False), jnp.zeros(3))
     _, obs_off, _, _ = envs.step_command(s_off, 0, p.replace(camera=False), jnp.zeros(5))
     assert float(obs_off[1]) != pytest.approx(float(obs0[1]))  # camera off: always seen
     # Out-of-view readings get noisier with time unseen.
     noisy = EnvParams()
-    s, _ = envs.reset_to(jax.random.PRNGKey(0), jnp.array(PAPER_POSES[0]), noisy)
+    s, _ = envs.reset_to(jnp.array(PAPER_POSES[0]), noisy, jnp.zeros(3))
     n = jnp.array([0.0, 0.0, 0.0, 1.0, 0.0])
     s1, o1, _, _ = envs.step_command(s, 5, noisy, n)
     s2, o2, _, _ = envs.step_command(s1, 5, noisy, n)

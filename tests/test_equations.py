@@ -12,6 +12,7 @@ from fqjax.fitness import update_fitness
 from fqjax.fuzzy import memberships
 
 DEG = math.pi / 180
+WIDE = ((20.0, 60.0, 120.0), (-60 * DEG, 0.0, 60 * DEG), (-60 * DEG, 0.0, 60 * DEG))
 
 
 def test_triangle_partition_values():
@@ -36,7 +37,7 @@ def test_trapezoid_and_gaussian_are_strong_partitions():
 
 
 def test_firing_strengths_product_and_order():
-    config = fqjax.Config()
+    config = fqjax.Config(centers=WIDE)
     # d = 40 (NEAR .5, MEDIUM .5), theta_b = 0 (AHEAD), theta_g = 30 deg (AHEAD .5, LEFT .5).
     phi = np.asarray(fqjax.firing_strengths(jnp.array([40.0, 0.0, 30 * DEG]), config))
     want = np.zeros(27)
@@ -48,7 +49,7 @@ def test_firing_strengths_product_and_order():
 
 
 def test_firing_strengths_min_tnorm_normalised():
-    config = fqjax.Config(tnorm="min")
+    config = fqjax.Config(tnorm="min", centers=WIDE)
     phi = np.asarray(fqjax.firing_strengths(jnp.array([40.0, 0.0, 30 * DEG]), config))
     # the four active rules each have min(.5, 1, .5) = .5, normalised to .25.
     assert sorted(phi[phi > 0].round(6)) == [0.25] * 4
@@ -108,15 +109,16 @@ def test_fitness_equation_10():
 def test_roulette_distribution_and_guards():
     u = jnp.linspace(0, 1, 10000, endpoint=False)
     w = jnp.array([1.0, 0.0, 3.0, 0.0])
-    idx = np.asarray(jax.vmap(lambda x: ga.roulette(x, w))(u))
+    wheel = lambda x, weights: ga.roulette(x[None], weights[None])[0]  # one rule  # noqa: E731
+    idx = np.asarray(jax.vmap(lambda x: wheel(x, w))(u))
     counts = np.bincount(idx, minlength=4) / len(idx)
     np.testing.assert_allclose(counts, [0.25, 0, 0.75, 0], atol=1e-3)
     bad = jnp.array([jnp.nan, -1.0, jnp.inf, 2.0])   # only the finite positive one
-    assert set(np.asarray(jax.vmap(lambda x: ga.roulette(x, bad))(u)).tolist()) == {3}
+    assert set(np.asarray(jax.vmap(lambda x: wheel(x, bad))(u)).tolist()) == {3}
     zero = jnp.zeros(4)                                # all zero -> uniform
-    counts = np.bincount(np.asarray(jax.vmap(lambda x: ga.roulette(x, zero))(u)), minlength=4)
+    counts = np.bincount(np.asarray(jax.vmap(lambda x: wheel(x, zero))(u)), minlength=4)
     np.testing.assert_allclose(counts / len(u), 0.25, atol=1e-3)
-    assert int(ga.roulette(jnp.float32(1 - 2 ** -24), w)) == 2   # never past the last positive
+    assert int(wheel(jnp.float32(1 - 2 ** -24), w)) == 2   # never past the last positive
 
 
 def test_mutation_and_egreedy():
@@ -127,7 +129,8 @@ def test_mutation_and_egreedy():
     q = jnp.array([[0.0, 2.0, 1.0], [3.0, 3.0, 0.0]])
     p = fqjax.default_params().replace(epsilon=0.0)
     np.testing.assert_array_equal(
-        ga.select_winners(jax.random.PRNGKey(0), q, jnp.ones_like(q), p, config), [1, 0])
+        ga.select_winners(ga.draw_uniforms(jax.random.PRNGKey(0), 2), q, jnp.ones_like(q), p,
+                          config), [1, 0])
 
 
 def test_xcs_weights():
