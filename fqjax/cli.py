@@ -160,7 +160,19 @@ def _representative(test_pay, test_suc):
     return int(ok[np.argsort(mean[ok])[ok.size // 2]])
 
 
+def use_all_cores():
+    """On a CPU, give JAX one device per core (set before JAX starts): the trainer
+    splits learners across devices, which runs faster than one device using
+    XLA's own threading. An ``XLA_FLAGS`` that already sets a count wins."""
+    import os
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags and "jax" not in sys.modules:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores or 1}"
+
+
 def main(argv=None) -> int:
+    use_all_cores()
     from fqjax.config import MODES
     parser = argparse.ArgumentParser(prog="fqjax", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)

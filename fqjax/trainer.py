@@ -124,12 +124,18 @@ def to_first(tree):
     return jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), tree)
 
 
-@functools.lru_cache(maxsize=64)
 def _programs(config: Config, env):
     """The jitted (init, block, test) programs for one (config, env).
 
-    ``init`` and ``block`` take and return the learner state learner-last.
+    ``init`` and ``block`` take and return the learner state learner-last. The
+    number of blocks and the best-FCS rule do not change the programs, so runs
+    that differ only in those share them.
     """
+    return _compiled_programs(config.replace(blocks=1, best="payoff"), env)
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled_programs(config: Config, env):
 
     def init_all(keys, params):
         return to_last(jax.vmap(lambda k, p: init(k, p, config))(keys, params))
@@ -168,12 +174,36 @@ def _programs(config: Config, env):
     return (jax.jit(init_all), jax.jit(block_all, donate_argnums=(1,)), jax.jit(test_all))
 
 
+#: Learners per device are padded to a multiple of this (16 f32 = one AVX-512 vector).
+LANES = 16
+
+
+def _mesh(devices):
+    from jax.sharding import Mesh
+    return Mesh(np.asarray(devices), ("learners",))
+
+
+def _shard_last(tree, mesh):
+    """Places every leaf with its last (learner) axis split across ``mesh``."""
+    from jax.sharding import NamedSharding, PartitionSpec
+    put = lambda x: jax.device_put(  # noqa: E731
+        x, NamedSharding(mesh, PartitionSpec(*([None] * (x.ndim - 1)), "learners")))
+    return jax.tree.map(put, tree)
+
+
+def _shard_first(tree, mesh):
+    """Places every leaf with its first (learner) axis split across ``mesh``."""
+    from jax.sharding import NamedSharding, PartitionSpec
+    return jax.tree.map(lambda x: jax.device_put(x, NamedSharding(mesh, PartitionSpec(
+        "learners"))), tree)
+
+
 def learner_keys(key, learner_ids):
     return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, learner_ids)
 
 
 def train(key, config: Config | None = None, params: Params | None = None,
-          num_learners: int = 1, env=None, *, learner_ids=None,
+          num_learners: int = 1, env=None, *, learner_ids=None, devices=None,
           callback: Callable[[int, BlockOutput], None] | None = None) -> Result:
     """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
 
@@ -187,6 +217,12 @@ def train(key, config: Config | None = None, params: Params | None = None,
         trial length. Environment numbers come from ``params.env``.
       learner_ids: i32[N] ids whose keys ``fold_in(key, id)`` the learners use
         (default ``arange(N)``); learner i's results depend only on its id.
+      devices: the devices to split the learners across (default: all local
+        devices; on a CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=C``
+        before JAX starts gives C CPU devices, one per core, which runs faster
+        than one device). N is padded to a multiple of 16 x the device count
+        with extra learners whose results are dropped. Results do not depend on
+        the device count or on N.
       callback: called as ``callback(block, BlockOutput)`` (NumPy) after each block.
     """
     config = Config() if config is None else config
@@ -212,19 +248,33 @@ def train(key, config: Config | None = None, params: Params | None = None,
             raise ValueError("learner_ids must be distinct and non-negative")
         ids = ids.astype(np.int32)
 
+    devices = list(jax.local_devices() if devices is None else devices)
+    if not devices:
+        raise ValueError("devices must name at least one device")
+    mesh = _mesh(devices)
+    # Pad to a whole number of 16-lane vectors per device: then every learner's
+    # arithmetic runs in XLA's vectorised loops (a remainder loop may compute
+    # transcendental functions with other code, a last-bit difference that would
+    # make a learner's results depend on N).
+    pad = -num_learners % (len(devices) * LANES)
+    run_ids = np.concatenate([ids, ids.max() + 1 + np.arange(pad, dtype=np.int32)])
+    run_params = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad)]), pb)
     init_all, block_all, test_all = _programs(config, env)
-    keys = learner_keys(root, jnp.asarray(ids))
-    state = init_all(keys, pb)
+    keys = _shard_first(learner_keys(root, jnp.asarray(run_ids)), mesh)
+    run_params = _shard_first(run_params, mesh)
+    state = _shard_last(init_all(keys, run_params), mesh)
     outs = []
     for b in range(config.blocks):
-        state, out = block_all(keys, state, jnp.int32(b), pb)
-        out = BlockOutput(*jax.device_get(tuple(out)))
+        state, out = block_all(keys, state, jnp.int32(b), run_params)
+        out = BlockOutput(*(x[:num_learners] for x in jax.device_get(tuple(out))))
         outs.append(out)
         if callback is not None:
             callback(b, out)
+    state = jax.tree.map(lambda x: np.moveaxis(x, -1, 0)[:num_learners], jax.device_get(state))
     last = outs[-1]
     if config.best == "retest":
-        pay, _ = jax.device_get(test_all(keys, jnp.asarray(last.winners), pb))
+        pay, _ = jax.device_get(test_all(learner_keys(root, jnp.asarray(ids)),
+                                         jnp.asarray(last.winners), pb))
         score = pay.mean(-1)
     else:
         score = last.payoff
@@ -235,8 +285,7 @@ def train(key, config: Config | None = None, params: Params | None = None,
     cat = lambda name: np.concatenate([getattr(o, name) for o in outs], axis=1)  # noqa: E731
     return Result(payoff=cat("payoff"), success=cat("success"), steps=cat("steps"),
                   best_fcs=last.winners[rows, best_j], best_payoff=score[rows, best_j],
-                  state=jax.tree.map(lambda x: np.moveaxis(x, -1, 0), jax.device_get(state)),
-                  config=config, params=jax.device_get(pb),
+                  state=state, config=config, params=jax.device_get(pb),
                   key=np.asarray(root), learner_ids=ids)
 
 

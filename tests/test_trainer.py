@@ -186,3 +186,27 @@ def test_default_partitions_can_express_chase_ball():
     for i, pose in enumerate(env.test_poses):
         r = test(jax.random.split(jax.random.PRNGKey(i), 100), jnp.asarray(pose))
         assert np.mean(r.success) >= 0.95, (i, np.mean(r.success))
+
+
+def test_results_identical_across_device_counts(tmp_path):
+    """Bit-identical results with 1 device and with 4 forced CPU devices (N = 7,
+    so the learners are padded to a multiple of 4)."""
+    import subprocess
+    import sys
+    import textwrap
+    out = tmp_path / "four.npz"
+    code = textwrap.dedent(f"""
+        import os
+        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+        import jax, numpy as np, fqjax
+        assert len(jax.devices()) == 4
+        r = fqjax.train(0, fqjax.Config(blocks=2, trials_per_block=3), num_learners=7)
+        np.savez({str(out)!r}, payoff=r.payoff, q=r.state.q, f=r.state.fitness, w=r.best_fcs)
+    """)
+    subprocess.run([sys.executable, "-c", code], check=True)
+    one = fqjax.train(0, CFG, num_learners=7, devices=jax.devices()[:1])
+    four = np.load(out)
+    np.testing.assert_array_equal(four["payoff"], one.payoff)
+    np.testing.assert_array_equal(four["q"], one.state.q)
+    np.testing.assert_array_equal(four["f"], one.state.fitness)
+    np.testing.assert_array_equal(four["w"], one.best_fcs)
