@@ -163,10 +163,11 @@ def _representative(test_pay, test_suc):
 def use_all_cores():
     """On a CPU, give JAX one device per core (set before JAX starts): the trainer
     splits learners across devices, which runs faster than one device using
-    XLA's own threading. An ``XLA_FLAGS`` that already sets a count wins."""
+    XLA's own threading. An ``XLA_FLAGS`` that already sets a count wins; JAX
+    reads the flag when it first starts a backend, after ``import jax``."""
     import os
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags and "jax" not in sys.modules:
+    if "xla_force_host_platform_device_count" not in flags:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores or 1}"
 
@@ -187,7 +188,16 @@ def main(argv=None) -> int:
     t.add_argument("--no-camera", action="store_true", help="turn the camera model off")
     t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a param, e.g. --set nu=50 --set env.fov=0.6")
+    b = sub.add_parser("bench", help="throughput, compile time and memory of the trainer")
+    b.add_argument("--sizes", default="1,16,256,1024,4096,16384,65536",
+                   help="learner counts, comma-separated")
+    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--out", default="bench.json", help="JSON output (bench.json)")
     args = parser.parse_args(argv)
+    if args.command == "bench":
+        from fqjax.bench import run_bench
+        run_bench([int(x) for x in args.sizes.split(",")], args.repeats, out=args.out)
+        return 0
     try:
         if args.learners < 1:
             raise ValueError(f"--learners must be >= 1, got {args.learners}")

@@ -198,6 +198,30 @@ def _shard_first(tree, mesh):
         "learners"))), tree)
 
 
+def prepare(root, config: Config, params_b: Params, ids, env, devices=None):
+    """Keys, initial state (learner-last) and params, padded and placed on the devices.
+
+    Returns (keys, state, params, (init, block, test) programs).
+    """
+    devices = list(jax.local_devices() if devices is None else devices)
+    if not devices:
+        raise ValueError("devices must name at least one device")
+    mesh = _mesh(devices)
+    # Pad to a whole number of 16-lane vectors per device: then every learner's
+    # arithmetic runs in XLA's vectorised loops (a remainder loop may compute
+    # transcendental functions with other code, a last-bit difference that would
+    # make a learner's results depend on N).
+    pad = -len(ids) % (len(devices) * LANES)
+    run_ids = np.concatenate([ids, ids.max() + 1 + np.arange(pad, dtype=np.int32)])
+    run_params = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad)]),
+                              params_b)
+    programs = _programs(config, env)
+    keys = _shard_first(learner_keys(root, jnp.asarray(run_ids)), mesh)
+    run_params = _shard_first(run_params, mesh)
+    state = _shard_last(programs[0](keys, run_params), mesh)
+    return keys, state, run_params, programs
+
+
 def learner_keys(key, learner_ids):
     return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, learner_ids)
 
@@ -248,21 +272,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
             raise ValueError("learner_ids must be distinct and non-negative")
         ids = ids.astype(np.int32)
 
-    devices = list(jax.local_devices() if devices is None else devices)
-    if not devices:
-        raise ValueError("devices must name at least one device")
-    mesh = _mesh(devices)
-    # Pad to a whole number of 16-lane vectors per device: then every learner's
-    # arithmetic runs in XLA's vectorised loops (a remainder loop may compute
-    # transcendental functions with other code, a last-bit difference that would
-    # make a learner's results depend on N).
-    pad = -num_learners % (len(devices) * LANES)
-    run_ids = np.concatenate([ids, ids.max() + 1 + np.arange(pad, dtype=np.int32)])
-    run_params = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad)]), pb)
-    init_all, block_all, test_all = _programs(config, env)
-    keys = _shard_first(learner_keys(root, jnp.asarray(run_ids)), mesh)
-    run_params = _shard_first(run_params, mesh)
-    state = _shard_last(init_all(keys, run_params), mesh)
+    run = prepare(root, config, pb, ids, env, devices)
+    keys, state, run_params, (init_all, block_all, test_all) = run
     outs = []
     for b in range(config.blocks):
         state, out = block_all(keys, state, jnp.int32(b), run_params)

@@ -3,8 +3,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-import reference as ref
-from conftest import params_dict
+from fqjax import reference as ref
 
 import fqjax
 from envs import ChaseBall
@@ -48,7 +47,7 @@ def run_both(config, params, max_steps, trials, seed=0):
     trial = jax.jit(run_trial, static_argnums=(4, 5))
     key = jax.random.PRNGKey(seed)
     state = init(key, params, config)
-    learner = ref.Learner(config, params_dict(params), max_steps)
+    learner = ref.Learner(config, ref.params_dict(params), max_steps)
     learner.q, learner.f = np.asarray(state.q).copy(), np.asarray(state.fitness).copy()
     for t in range(trials):
         tkey = jax.random.fold_in(key, t)

@@ -1,5 +1,7 @@
 """A plain-NumPy ABFQL learner and chase-ball environment: one learner, full tables.
 
+Imports no JAX.
+
 Written the way a researcher would write it from the paper and SPEC, with no
 JAX and none of the trainer's tricks (no winner columns, no masks): the parity
 tests check the JAX learner against it step by step, and the benchmark uses it
@@ -8,11 +10,24 @@ it exactly the numbers the JAX learner draws.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 F = np.float32
+
+
+def params_dict(params):
+    """A Params (unbatched) as nested Python floats, for the NumPy reference."""
+    out = {f.name: float(getattr(params, f.name)) for f in dataclasses.fields(params)
+           if f.name != "env"}
+    out["env"] = {f.name: (bool(getattr(params.env, f.name)) if f.name == "camera"
+                           else float(getattr(params.env, f.name)))
+                  for f in dataclasses.fields(params.env)}
+    return out
+
+
 PAPER_POSES = ((50.0, 110.0, math.radians(-30.0)), (30.0, 140.0, math.radians(40.0)))
 
 

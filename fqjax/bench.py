@@ -1,0 +1,176 @@
+"""``fqjax bench``: throughput, compile time and memory of the population trainer.
+
+Units: a *learner-step* is one environment step plus one full learning update
+of one learner. *Live* steps are steps a learner really took; *padded* steps
+include the steps of learners already done with their trial, which run in
+lockstep (``where``-frozen) until the slowest learner's trial ends. The timed
+unit is one block of the paper protocol (10 trials) from fresh learners, the
+program the trainer calls 30 times; timings are wall clock, median of
+``repeats`` runs after a warm-up, with ``block_until_ready`` on the whole output.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs import ChaseBall
+from fqjax import reference
+from fqjax.config import Config, default_params
+from fqjax.trainer import broadcast_params, prepare
+
+
+def _median_time(fn, repeats):
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def trainer_row(n, config, params, env, repeats, devices=None):
+    """One block for ``n`` learners: compile time, throughput and memory."""
+    pb = broadcast_params(params, n)
+    ids = np.arange(n, dtype=np.int32)
+    keys, state, run_params, (init_all, block_all, _) = prepare(
+        jax.random.PRNGKey(0), config, pb, ids, env, devices)
+    t0 = time.perf_counter()
+    compiled = block_all.lower(keys, state, jnp.int32(0), run_params).compile()
+    compile_s = time.perf_counter() - t0
+    fresh = lambda: prepare(jax.random.PRNGKey(0), config, pb, ids, env, devices)[1]  # noqa
+
+    out_box = {}
+
+    def run():
+        s = fresh()
+        jax.block_until_ready(s)
+        t = time.perf_counter()
+        out = compiled(keys, s, jnp.int32(0), run_params)
+        jax.block_until_ready(out)
+        out_box["t"] = time.perf_counter() - t
+        out_box["out"] = out
+
+    times = []
+    run()  # warm-up
+    for _ in range(repeats):
+        run()
+        times.append(out_box["t"])
+    sec = statistics.median(times)
+    live = int(np.asarray(out_box["out"][1].steps)[:n].sum())
+    padded = n * config.trials_per_block * env.max_steps
+    state_bytes = sum(x.nbytes for x in jax.tree.leaves(state)) / state_bytes_n(state)
+    mem = compiled.memory_analysis()
+    temp = getattr(mem, "temp_size_in_bytes", 0) if mem is not None else 0
+    return {"learners": n, "devices": len(devices or jax.local_devices()),
+            "compile_s": round(compile_s, 3), "block_s": round(sec, 4),
+            "live_steps_per_s": live / sec, "padded_steps_per_s": padded / sec,
+            "live_fraction": live / padded, "state_bytes_per_learner": state_bytes,
+            "program_temp_bytes_per_learner": temp / state_bytes_n(state)}
+
+
+def state_bytes_n(state):
+    return jax.tree.leaves(state)[0].shape[-1]
+
+
+def numpy_reference_row(config, params, trials=4):
+    """The plain-NumPy single learner (``fqjax.reference``): learner-steps/s."""
+    rng = np.random.default_rng(0)
+    learner = reference.Learner(config, reference.params_dict(params))
+    steps, t0 = 0, time.perf_counter()
+    for t in range(trials):
+        r = learner.trial(reference.PAPER_POSES[t % 2], rng.random((3, config.num_rules)),
+                          rng.standard_normal(3), rng.standard_normal((100, 5)))
+        steps += r["steps"]
+    sec = time.perf_counter() - t0
+    return {"learners": 1, "live_steps_per_s": steps / sec, "steps": steps, "seconds": sec}
+
+
+def env_row(n, env, params, repeats):
+    """Environment only: n chase-ball robots, random commands, learner axis last."""
+    from envs import chase_ball as cb
+
+    p = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,)), params.env)
+    poses = jnp.broadcast_to(jnp.asarray(cb.PAPER_POSES[0], jnp.float32)[:, None], (3, n))
+
+    @jax.jit
+    def run(key):
+        k1, k2, k3 = jax.random.split(key, 3)
+        es, _ = cb.reset_to(poses, p, jax.random.normal(k1, (3, n)))
+        cmds = jax.random.randint(k2, (env.max_steps, n), 0, 6)
+        noise = jax.random.normal(k3, (env.max_steps, 5, n))
+
+        def body(es, xs):
+            es, obs, r, term = cb.step_command(es, xs[0], p, xs[1])
+            return es, r
+        return jax.lax.scan(body, es, (cmds, noise))[1]
+
+    key = jax.random.PRNGKey(0)
+    sec = _median_time(lambda: jax.block_until_ready(run(key)), repeats)
+    return {"learners": n, "env_steps_per_s": n * env.max_steps / sec}
+
+
+def machine_facts():
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    import jaxlib
+    return {"cpu": cpu, "cores": os.cpu_count(), "jax": jax.__version__,
+            "jaxlib": jaxlib.__version__, "devices": len(jax.local_devices()),
+            "device_kind": jax.local_devices()[0].device_kind,
+            "platform": jax.default_backend(), "xla_flags": os.environ.get("XLA_FLAGS", "")}
+
+
+def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print):
+    config, env = Config(), ChaseBall()
+    params = default_params(config)
+    facts = machine_facts()
+    log(f"fqjax bench on {facts['cpu']} ({facts['cores']} cores), {facts['devices']} "
+        f"{facts['platform']} device(s), jax {facts['jax']}")
+    rows = []
+    log(f"\n{'learners':>9} {'devices':>7} {'compile s':>9} {'block s':>8} "
+        f"{'live M/s':>9} {'padded M/s':>10} {'state B/l':>9} {'temp B/l':>9}")
+    plan = [(n, None) for n in sizes]
+    if facts["devices"] > 1 and 4096 in sizes:
+        plan.append((4096, jax.local_devices()[:1]))
+    for n, devs in plan:
+        r = trainer_row(n, config, params, env, repeats, devs)
+        rows.append(r)
+        log(f"{r['learners']:>9} {r['devices']:>7} {r['compile_s']:>9.2f} {r['block_s']:>8.3f} "
+            f"{r['live_steps_per_s'] / 1e6:>9.3f} {r['padded_steps_per_s'] / 1e6:>10.3f} "
+            f"{r['state_bytes_per_learner']:>9.0f} {r['program_temp_bytes_per_learner']:>9.0f}")
+    ref = numpy_reference_row(config, params)
+    log(f"\nNumPy single-learner reference: {ref['live_steps_per_s']:,.0f} learner-steps/s")
+    best = max(rows, key=lambda r: r["live_steps_per_s"])
+    log(f"best trainer row / NumPy reference: {best['live_steps_per_s'] / ref['live_steps_per_s']:,.0f}x "
+        f"(live steps, {best['learners']} learners)")
+    n_env = min(4096, max(sizes))
+    env_r = env_row(n_env, env, params, repeats)
+    log(f"environment only ({n_env} robots, random commands): "
+        f"{env_r['env_steps_per_s'] / 1e6:.2f} M env-steps/s")
+    growth = []
+    n_t = min(1024, max(sizes))
+    for tpb in trial_counts:
+        r = trainer_row(n_t, config.replace(trials_per_block=tpb), params, env, max(1, repeats // 2))
+        growth.append({"trials": tpb, "learners": n_t, "block_s": r["block_s"],
+                       "seconds_per_trial": r["block_s"] / tpb,
+                       "program_temp_bytes_per_learner": r["program_temp_bytes_per_learner"]})
+    log(f"\nwall time vs trials ({n_t} learners): " + ", ".join(
+        f"{g['trials']} trials {g['block_s']:.2f} s" for g in growth))
+    result = {"machine": facts, "trainer": rows, "numpy_reference": ref, "env_only": env_r,
+              "trials_growth": growth, "units": __doc__}
+    if out:
+        from fqjax.io import write_json
+        write_json(out, result)
+        log(f"\nwrote {out}")
+    return result
