@@ -36,6 +36,7 @@ class BlockOutput(NamedTuple):
     success: jax.Array    # bool[N, trials_per_block]
     steps: jax.Array      # i32[N, trials_per_block]
     winners: jax.Array    # i32[N, trials_per_block, rules] the FCS of each trial
+    #                       (train keeps it for the last block only; None before)
 
 
 @dataclasses.dataclass
@@ -176,6 +177,9 @@ def _compiled_programs(config: Config, env):
 
 #: Learners per device are padded to a multiple of this (16 f32 = one AVX-512 vector).
 LANES = 16
+#: Default learners per device in one chunk (``fqjax bench``: throughput per
+#: learner falls once a chunk's state outgrows the caches).
+CHUNK_PER_DEVICE = 1024
 
 
 def _mesh(devices):
@@ -198,10 +202,13 @@ def _shard_first(tree, mesh):
         "learners"))), tree)
 
 
-def prepare(root, config: Config, params_b: Params, ids, env, devices=None):
+def prepare(root, config: Config, params_b: Params, ids, env, devices=None, pad_to=None,
+            pad_from=None):
     """Keys, initial state (learner-last) and params, padded and placed on the devices.
 
-    Returns (keys, state, params, (init, block, test) programs).
+    Learners are padded with extra ids to at least ``pad_to`` and to a whole
+    number of 16-lane vectors per device. Returns (keys, state, params,
+    (init, block, test) programs).
     """
     devices = list(jax.local_devices() if devices is None else devices)
     if not devices:
@@ -211,8 +218,11 @@ def prepare(root, config: Config, params_b: Params, ids, env, devices=None):
     # arithmetic runs in XLA's vectorised loops (a remainder loop may compute
     # transcendental functions with other code, a last-bit difference that would
     # make a learner's results depend on N).
-    pad = -len(ids) % (len(devices) * LANES)
-    run_ids = np.concatenate([ids, ids.max() + 1 + np.arange(pad, dtype=np.int32)])
+    target = max(len(ids), pad_to or 0)
+    pad = target - len(ids) + (-target % (len(devices) * LANES))
+    # Padding learners take ids past every real one; their results are dropped.
+    run_ids = np.concatenate([ids, (ids.max() if pad_from is None else pad_from - 1) + 1
+                              + np.arange(pad, dtype=np.int32)])
     run_params = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad)]),
                               params_b)
     programs = _programs(config, env)
@@ -228,7 +238,7 @@ def learner_keys(key, learner_ids):
 
 def train(key, config: Config | None = None, params: Params | None = None,
           num_learners: int = 1, env=None, *, learner_ids=None, devices=None,
-          callback: Callable[[int, BlockOutput], None] | None = None) -> Result:
+          chunk_size: int | None = None, callback: Callable[[int, BlockOutput], None] | None = None) -> Result:
     """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
 
     Args:
@@ -247,6 +257,9 @@ def train(key, config: Config | None = None, params: Params | None = None,
         than one device). N is padded to a multiple of 16 x the device count
         with extra learners whose results are dropped. Results do not depend on
         the device count or on N.
+      chunk_size: learners per chunk (default 1024 per device); chunks run one
+        after the other through the same compiled program. Results do not
+        depend on it.
       callback: called as ``callback(block, BlockOutput)`` (NumPy) after each block.
     """
     config = Config() if config is None else config
@@ -272,16 +285,43 @@ def train(key, config: Config | None = None, params: Params | None = None,
             raise ValueError("learner_ids must be distinct and non-negative")
         ids = ids.astype(np.int32)
 
-    run = prepare(root, config, pb, ids, env, devices)
-    keys, state, run_params, (init_all, block_all, test_all) = run
+    devices = list(jax.local_devices() if devices is None else devices)
+    if chunk_size is None:
+        chunk_size = CHUNK_PER_DEVICE * len(devices)
+    if not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
+    # Learners run in chunks of at most chunk_size (all chunks the same shape, so
+    # one compiled program); each chunk's state stays on the devices.
+    n_chunks = -(-num_learners // int(chunk_size))
+    per_chunk = -(-num_learners // n_chunks)
+    bounds = [(c * per_chunk, min(num_learners, (c + 1) * per_chunk)) for c in range(n_chunks)]
+    pb_host = jax.device_get(pb)
+    runs = []
+    for lo, hi in bounds:
+        sl = jax.tree.map(lambda x: x[lo:hi], pb_host)
+        runs.append(list(prepare(root, config, sl, ids[lo:hi], env, devices,
+                                 pad_to=per_chunk, pad_from=int(ids.max()) + 1)))
+    block_all = runs[0][3][1]
     outs = []
     for b in range(config.blocks):
-        state, out = block_all(keys, state, jnp.int32(b), run_params)
-        out = BlockOutput(*(x[:num_learners] for x in jax.device_get(tuple(out))))
+        parts = []
+        for (lo, hi), run in zip(bounds, runs):
+            keys, state, run_params, _ = run
+            run[1], out = block_all(keys, state, jnp.int32(b), run_params)
+            parts.append((hi - lo, out))
+        host = [jax.device_get(tuple(o)) for _, o in parts]
+        out = BlockOutput(*(np.concatenate([h[i][:n] for (n, _), h in zip(parts, host)])
+                            for i in range(4)))
+        if b < config.blocks - 1:
+            out = out._replace(winners=None)  # only the last block's FCSs are kept
         outs.append(out)
         if callback is not None:
             callback(b, out)
-    state = jax.tree.map(lambda x: np.moveaxis(x, -1, 0)[:num_learners], jax.device_get(state))
+    state = jax.tree.map(
+        lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
+                                    for x, (lo, hi) in zip(xs, bounds)]),
+        *[jax.device_get(run[1]) for run in runs])
+    _, _, _, (_, _, test_all) = runs[0]
     last = outs[-1]
     if config.best == "retest":
         pay, _ = jax.device_get(test_all(learner_keys(root, jnp.asarray(ids)),

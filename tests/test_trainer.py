@@ -210,3 +210,12 @@ def test_results_identical_across_device_counts(tmp_path):
     np.testing.assert_array_equal(four["q"], one.state.q)
     np.testing.assert_array_equal(four["f"], one.state.fitness)
     np.testing.assert_array_equal(four["w"], one.best_fcs)
+
+
+def test_results_identical_across_chunk_sizes(result):
+    """Chunks of 3 learners (3 chunks, the last padded) give the same bits as one."""
+    chunked = fqjax.train(0, CFG, num_learners=7, chunk_size=3)
+    for name in ("payoff", "success", "steps", "best_fcs", "best_payoff"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(result, name))
+    for a, b in zip(jax.tree.leaves(chunked.state), jax.tree.leaves(result.state)):
+        np.testing.assert_array_equal(a, b)
