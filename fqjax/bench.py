@@ -131,7 +131,22 @@ def machine_facts():
             "platform": jax.default_backend(), "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
 
-def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print):
+def protocol_row(n, config, params):
+    """``fqjax.train`` end to end: the full paper protocol for ``n`` learners
+    (compiled programs warmed up first, so this is run time)."""
+    from fqjax.trainer import train
+    train(1, config.replace(blocks=1), params, n)  # compile (shared with the full run)
+    t0 = time.perf_counter()
+    r = train(0, config, params, n)
+    sec = time.perf_counter() - t0
+    live = int(r.steps.sum())
+    return {"learners": n, "trials": config.num_trials, "wall_s": sec,
+            "live_steps_per_s": live / sec,
+            "padded_steps_per_s": n * config.num_trials * 100 / sec}
+
+
+def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
+              protocol_learners=10000):
     config, env = Config(), ChaseBall()
     params = default_params(config)
     facts = machine_facts()
@@ -167,8 +182,14 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print):
                        "program_temp_bytes_per_learner": r["program_temp_bytes_per_learner"]})
     log(f"\nwall time vs trials ({n_t} learners): " + ", ".join(
         f"{g['trials']} trials {g['block_s']:.2f} s" for g in growth))
+    proto = None
+    if protocol_learners:
+        proto = protocol_row(protocol_learners, config, params)
+        log(f"full paper protocol ({proto['trials']} trials), {protocol_learners} learners, "
+            f"fqjax.train end to end: {proto['wall_s']:.1f} s "
+            f"({proto['live_steps_per_s'] / 1e6:.2f} M live learner-steps/s)")
     result = {"machine": facts, "trainer": rows, "numpy_reference": ref, "env_only": env_r,
-              "trials_growth": growth, "units": __doc__}
+              "trials_growth": growth, "protocol": proto, "units": __doc__}
     if out:
         from fqjax.io import write_json
         write_json(out, result)

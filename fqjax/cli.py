@@ -193,10 +193,13 @@ def main(argv=None) -> int:
                    help="learner counts, comma-separated")
     b.add_argument("--repeats", type=int, default=5)
     b.add_argument("--out", default="bench.json", help="JSON output (bench.json)")
+    b.add_argument("--protocol-learners", type=int, default=10000,
+                   help="learners for the end-to-end full-protocol timing (0: skip)")
     args = parser.parse_args(argv)
     if args.command == "bench":
         from fqjax.bench import run_bench
-        run_bench([int(x) for x in args.sizes.split(",")], args.repeats, out=args.out)
+        run_bench([int(x) for x in args.sizes.split(",")], args.repeats, out=args.out,
+                  protocol_learners=args.protocol_learners)
         return 0
     try:
         if args.learners < 1:

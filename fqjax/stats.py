@@ -21,17 +21,18 @@ def bootstrap_mean_ci(x, confidence: float = 0.95, n_resamples: int = 2000, seed
     Columns whose values are all equal (or N = 1) get a zero-width interval.
     """
     x = np.asarray(x, np.float64)
-    mean = x.mean(axis=0)
-    lo, hi = mean.copy(), mean.copy()
     flat = x.reshape(x.shape[0], -1)
+    mean = flat.mean(axis=0)
+    lo, hi = mean.copy(), mean.copy()
     varying = np.ptp(flat, axis=0) > 0 if x.shape[0] > 1 else np.zeros(flat.shape[1], bool)
     if varying.any():
         res = _scipy_stats().bootstrap(
             (flat[:, varying],), np.mean, axis=0, confidence_level=confidence,
             n_resamples=n_resamples, method="percentile", rng=np.random.default_rng(seed))
-        lo.reshape(-1)[varying] = res.confidence_interval.low
-        hi.reshape(-1)[varying] = res.confidence_interval.high
-    return mean, lo, hi
+        lo[varying] = res.confidence_interval.low
+        hi[varying] = res.confidence_interval.high
+    shape = x.shape[1:]
+    return mean.reshape(shape), lo.reshape(shape), hi.reshape(shape)
 
 
 def wilson_ci(successes, n, confidence: float = 0.95):
