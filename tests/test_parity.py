@@ -97,3 +97,34 @@ def test_firing_strengths_match_reference():
     got = np.asarray(jax.vmap(lambda o: fqjax.firing_strengths(o, config))(obs))
     want = np.stack([ref.firing(o, config) for o in obs])
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", ["default", "ga_step", "target_q"])
+def test_trainer_matches_per_learner_trials_and_reference(name):
+    """The trainer's learner-last batched program against the per-learner path and
+    the NumPy reference, with the trainer's own keys (learner i, trial t)."""
+    from fqjax.learner import TAG_TRIAL
+    config = fqjax.Config(blocks=1, trials_per_block=4, **CONFIGS[name])
+    params = params_for_test()
+    result = fqjax.train(0, config, params, num_learners=3)
+    env = ChaseBall()
+    trial = jax.jit(run_trial, static_argnums=(4, 5))
+    root = jax.random.PRNGKey(0)
+    for i in range(3):
+        lkey = jax.random.fold_in(root, i)
+        state = init(lkey, params, config)
+        learner = ref.Learner(config, ref.params_dict(params), 100)
+        learner.q, learner.f = np.asarray(state.q).copy(), np.asarray(state.fitness).copy()
+        for t in range(4):
+            tkey = jax.random.fold_in(jax.random.fold_in(lkey, TAG_TRIAL), t)
+            pose = env.test_poses[t % 2]
+            state, out = trial(tkey, state, jnp.asarray(pose, jnp.float32), params, config, env)
+            u_ga, reset_noise, step_noise, u_step = random_inputs(tkey, config, 100)
+            r = learner.trial(pose, u_ga, reset_noise, step_noise, u_step)
+            assert int(result.steps[i, t]) == int(out.steps) == r["steps"]
+            np.testing.assert_allclose(result.payoff[i, t], float(out.payoff), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(result.state.q[i], np.asarray(state.q), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(result.state.q[i], learner.q, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(result.state.fitness[i], learner.f, rtol=1e-4, atol=1e-5)
+        np.testing.assert_array_equal(result.state.fired[i], learner.fired)
+        np.testing.assert_array_equal(result.best_fcs[i].shape, (27,))

@@ -1,0 +1,95 @@
+"""Does the faithful `paper` mode learn anywhere? A random search (issue 3).
+
+Samples learner hyperparameters log-uniformly (nu, dq0, chi, alpha, p_mut) and
+uniformly (gamma, lambda, f_init / eta), for each structural variant (credit,
+accuracy kind, fitness update, camera on/off), SEEDS learners per sample, all
+in one batched `fqjax.train` call per variant; then re-runs the best samples
+of each variant with more seeds. Writes JSON to OUT. Usage:
+
+    python sweeps/paper_search.py --samples 128 --seeds 8 --out runs/paper_search
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from fqjax.cli import use_all_cores
+
+VARIANTS = [
+    {"credit": "all", "accuracy": "exp", "fitness_update": "plain"},
+    {"credit": "action_set", "accuracy": "exp", "fitness_update": "plain"},
+    {"credit": "all", "accuracy": "power", "fitness_update": "weighted"},
+    {"credit": "action_set", "accuracy": "signed", "fitness_update": "weighted"},
+]
+
+
+def sample(rng, n):
+    import numpy as np
+    lu = lambda lo, hi: np.exp(rng.uniform(np.log(lo), np.log(hi), n)).astype(np.float32)  # noqa
+    return {"nu": lu(1, 1e4), "dq0": lu(1e-6, 1e-2), "chi": lu(0.01, 1.0),
+            "alpha": lu(0.01, 1.0), "p_mut": lu(0.005, 0.3),
+            "gamma": rng.uniform(0.5, 0.99, n).astype(np.float32),
+            "lambda_": rng.uniform(0.0, 0.95, n).astype(np.float32),
+            "f_init": rng.uniform(0.0, 1.0, n).astype(np.float32)}
+
+
+def run(variant, camera, hp, seeds, seed0=0):
+    import numpy as np
+
+    import fqjax
+    config = fqjax.Config(selection="paper", **variant)
+    n = len(next(iter(hp.values())))
+    rep = {k: np.repeat(v, seeds) for k, v in hp.items()}
+    p = fqjax.default_params(config)
+    p = p.replace(**rep, env=p.env.replace(camera=camera))
+    r = fqjax.train(seed0, config, p, n * seeds)
+    _, suc = fqjax.test_fcs(r)
+    both = suc.all(axis=1).reshape(n, seeds).mean(axis=1)
+    last = r.block_mean("payoff")[:, -1].reshape(n, seeds).mean(axis=1)
+    first = r.block_mean("payoff")[:, 0].reshape(n, seeds).mean(axis=1)
+    return both, first, last
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--samples", type=int, default=128)
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--top", type=int, default=4)
+    ap.add_argument("--confirm-seeds", type=int, default=128)
+    ap.add_argument("--out", default="runs/paper_search")
+    args = ap.parse_args()
+    use_all_cores()
+    import numpy as np
+
+    from fqjax import io
+    rng = np.random.default_rng(0)
+    results = []
+    for variant in VARIANTS:
+        for camera in (True, False):
+            hp = sample(rng, args.samples)
+            both, first, last = run(variant, camera, hp, args.seeds)
+            top = np.argsort(-(last + both))[:args.top]
+            conf = run(variant, camera, {k: v[top] for k, v in hp.items()},
+                       args.confirm_seeds, seed0=1)
+            entry = {"variant": variant, "camera": camera,
+                     "search_best_test_both": float(both.max()),
+                     "search_mean_payoff_block1": float(first.mean()),
+                     "search_mean_payoff_block30": float(last.mean()),
+                     "search_max_payoff_gain": float((last - first).max()),
+                     "confirmed": [{"params": {k: float(v[i]) for k, v in hp.items()},
+                                    "test_both": float(conf[0][j]),
+                                    "payoff_block1": float(conf[1][j]),
+                                    "payoff_block30": float(conf[2][j])}
+                                   for j, i in enumerate(top)]}
+            results.append(entry)
+            best = max(entry["confirmed"], key=lambda c: c["test_both"])
+            print(f"{variant} camera={camera}: search payoff b1 {first.mean():.3f} -> b30 "
+                  f"{last.mean():.3f} (best gain {entry['search_max_payoff_gain']:+.3f}); "
+                  f"confirmed best test-both {best['test_both']:.3f} "
+                  f"(payoff {best['payoff_block1']:.3f} -> {best['payoff_block30']:.3f})",
+                  flush=True)
+    io.write_json(Path(args.out) / "paper_search.json", results)
+
+
+if __name__ == "__main__":
+    main()
