@@ -27,7 +27,7 @@ def main():
     import fqjax
     from fqjax import io, stats
 
-    rows = []
+    rows, curves = [], {}
     for selection in ("paper", "xcs", "egreedy"):
         for camera in (True, False):
             config = fqjax.Config(selection=selection)
@@ -46,8 +46,12 @@ def main():
                    "test_both": list(stats.wilson_ci(both.sum(), both.size)),
                    "stop_share_best_fcs": float(np.mean(r.best_fcs == 5)),
                    "mean_fitness_by_command": r.state.fitness.mean(axis=(0, 1)).round(4).tolist()}
+            curve = stats.bootstrap_mean_ci(r.block_mean("payoff"))
+            row["payoff_per_block"] = [c.tolist() for c in curve]
+            curves[f"{selection}, camera {'on' if camera else 'off'}"] = curve
             rows.append(row)
-            print(json.dumps(row), flush=True)
+            print(json.dumps({k: v for k, v in row.items() if k != "payoff_per_block"}),
+                  flush=True)
     out = Path(args.out)
     io.write_json(out / "selection.json", rows)
     f = lambda v: f"{v[0]:.3f} [{v[1]:.3f}, {v[2]:.3f}]"  # noqa: E731
@@ -60,6 +64,9 @@ def main():
                      f"{f(r['success_block30'])} | {f(r['test_both'])} | "
                      f"{r['stop_share_best_fcs']:.2f} |")
     io.write_text(out / "selection.md", "\n".join(lines) + "\n")
+    from fqjax import plots
+    plots.block_curves(out / "selection.png", curves,
+                       title=f"paper protocol, {args.learners} learners each (mean, 95% CI)")
     print("\n".join(lines))
 
 
