@@ -31,6 +31,9 @@ _EXPORTS = {
     "test_fcs": "fqjax.trainer",
     "rollout": "fqjax.greedy",
     "Rollout": "fqjax.greedy",
+    "save_fcs": "fqjax.rules",
+    "rule_table": "fqjax.rules",
+    "population_summary": "fqjax.rules",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]
@@ -49,5 +52,8 @@ def __dir__():
     return __all__
 
 
-if importlib.util.find_spec("jax") is not None and importlib.util.find_spec("brax") is not None:
-    import envs as _envs  # noqa: F401  (registers "chase_ball" with brax)
+try:  # a missing (or broken) JAX must not stop `import fqjax.deploy`
+    if importlib.util.find_spec("jax") is not None and importlib.util.find_spec("brax") is not None:
+        import envs as _envs  # noqa: F401  (registers "chase_ball" with brax)
+except ImportError:
+    pass

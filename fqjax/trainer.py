@@ -63,6 +63,11 @@ class Result:
         x = np.asarray(getattr(self, name), np.float64)
         return x.reshape(x.shape[0], self.config.blocks, self.config.trials_per_block).mean(-1)
 
+    def rule_table(self, i: int, sort: str | None = None):
+        """Learner ``i``'s best FCS as linguistic rules (see ``fqjax.rules``)."""
+        from fqjax import deploy, rules
+        return rules.rule_table(deploy.from_dict(rules.fcs_dict(self, i)), sort)
+
     def learner_key(self, i: int):
         return jax.random.fold_in(jnp.asarray(self.key), int(self.learner_ids[i]))
 

@@ -1,0 +1,98 @@
+"""Learned rules people can read: rule tables, portable files, population summaries.
+
+NumPy only (no JAX), so it also works on the output of ``fqjax.deploy.load``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import io as _io
+
+import numpy as np
+
+from fqjax import deploy
+
+
+def fcs_dict(result, i: int) -> dict:
+    """The portable-file content of learner ``i``'s best FCS of the last block."""
+    c = result.config
+    return deploy.to_dict(
+        c.centers, c.membership, c.tnorm, c.plateau, dataclasses.asdict(c),
+        winners=result.best_fcs[i], q=result.state.q[i], dq=result.state.dq[i],
+        fitness=result.state.fitness[i], fired=result.state.fired[i],
+        meta={"learner_id": int(result.learner_ids[i]), "key": np.asarray(result.key).tolist(),
+              "best_payoff": float(result.best_payoff[i])})
+
+
+def save_fcs(path, result, i: int):
+    """Saves learner ``i``'s best FCS as a portable JSON file (atomic)."""
+    deploy.save(path, fcs_dict(result, i))
+
+
+def _score(fcs: deploy.FCS):
+    """Each individual's selection score in the FCS's own selection mode."""
+    selection = fcs.config.get("selection", "paper")
+    if selection == "egreedy":
+        return fcs.q
+    if selection == "xcs":
+        return fcs.fitness * (fcs.q - fcs.q.min(axis=1, keepdims=True) + 0.01)
+    return fcs.fitness
+
+
+def rule_table(fcs: deploy.FCS, sort: str | None = None):
+    """One row per rule: the IF part, the winner, its q, Delta q, fitness, how often
+    the rule fired, and the runner-up (second best by the selection mode's score).
+
+    ``sort``: None (rule order) or a column (``fitness``, ``q``, ``dq``, ``fired``),
+    descending.
+    """
+    sizes = [len(c) for c in fcs.centers]
+    labels = [deploy.set_labels(n, i) for i, n in enumerate(sizes)]
+    score = _score(fcs)
+    rows = []
+    for m in range(fcs.num_rules):
+        idx, rest = [], m
+        for n in reversed(sizes):
+            idx.append(rest % n)
+            rest //= n
+        idx = idx[::-1]
+        cond = " AND ".join(f"{name} is {labels[i][j]}"
+                            for i, (name, j) in enumerate(zip(deploy.INPUTS, idx)))
+        w = int(fcs.winners[m])
+        others = [k for k in np.argsort(-score[m], kind="stable") if k != w]
+        rows.append({"rule": m, "if": cond, "then": deploy.COMMANDS[w],
+                     "q": float(fcs.q[m, w]), "dq": float(fcs.dq[m, w]),
+                     "fitness": float(fcs.fitness[m, w]), "fired": int(fcs.fired[m]),
+                     "runner_up": deploy.COMMANDS[int(others[0])]})
+    if sort is not None:
+        if sort not in ("fitness", "q", "dq", "fired", "rule"):
+            raise ValueError(f"sort must be one of fitness, q, dq, fired, rule; got {sort!r}")
+        rows.sort(key=lambda r: -r[sort] if sort != "rule" else r[sort])
+    return rows
+
+
+def format_table(rows, fmt: str = "text") -> str:
+    """Rows of :func:`rule_table` as ``text`` (IF ... THEN ...), ``md`` or ``csv``."""
+    cols = ["rule", "if", "then", "q", "dq", "fitness", "fired", "runner_up"]
+    cell = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
+    if fmt == "csv":
+        out = _io.StringIO()
+        out.write(",".join(cols) + "\n")
+        for r in rows:
+            out.write(",".join(f'"{r[c]}"' if c == "if" else cell(r[c]) for c in cols) + "\n")
+        return out.getvalue()
+    if fmt == "md":
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        lines += ["| " + " | ".join(cell(r[c]) for c in cols) + " |" for r in rows]
+        return "\n".join(lines) + "\n"
+    if fmt != "text":
+        raise ValueError(f"format must be text, md or csv; got {fmt!r}")
+    return "".join(f"{r['rule']:2d}: IF {r['if']} THEN {r['then']}   (q {r['q']:+.4f}, "
+                   f"dq {r['dq']:+.2e}, fitness {r['fitness']:.3f}, fired {r['fired']}, "
+                   f"runner-up {r['runner_up']})\n" for r in rows)
+
+
+def population_summary(best_fcs):
+    """``i32[rules, actions]``: how many learners' best FCS picks each command per rule."""
+    best_fcs = np.asarray(best_fcs)
+    k = len(deploy.COMMANDS)
+    return np.stack([np.bincount(best_fcs[:, m], minlength=k) for m in range(best_fcs.shape[1])])
