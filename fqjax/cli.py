@@ -124,13 +124,21 @@ def _train(args) -> int:
             np.savez_compressed(f, payoff=result.payoff, success=result.success,
                                 steps=result.steps, best_fcs=result.best_fcs,
                                 test_payoff=test_pay, test_success=test_suc)
-    written = ["blocks.csv", "trials.csv", "summary.json", "result.npz"]
+    from fqjax import rules
+    rep = _representative(test_pay, test_suc)
+    rules.save_fcs(out / "fcs.json", result, rep)
+    counts = rules.population_summary(result.best_fcs)
+    table = rules.rule_table(rules.deploy.load(out / "fcs.json"))
+    io.write_csv(out / "rules_population.csv", ["rule", "if", *rules.deploy.COMMANDS],
+                 [[m, f'"{table[m]["if"]}"', *counts[m].tolist()] for m in range(len(counts))])
+    written = ["blocks.csv", "trials.csv", "summary.json", "result.npz", "fcs.json",
+               "rules_population.csv"]
     try:
         from fqjax import plots
         plots.learning_curve(out / "learning_curve.png", trial_pay, block_pay,
                              config.trials_per_block,
                              title=f"{config.selection}, {args.learners} learners (mean, 95% CI)")
-        i = _representative(test_pay, test_suc)
+        i = rep
         key = jax.random.fold_in(result.learner_key(i), 2)
         rolls = [jax.device_get(play(jax.random.fold_in(key, j), result.best_fcs[i],
                                      np.asarray(pose, np.float32), params, config,
@@ -138,10 +146,24 @@ def _train(args) -> int:
                  for j, pose in enumerate(_default_env().test_poses)]
         plots.trajectories(out / "trajectories.png", rolls, params.env, ["pose A", "pose B"],
                            title=f"best FCS of learner {i} (representative), greedy test")
-        written += ["learning_curve.png", "trajectories.png"]
+        fcs = rules.deploy.load(out / "fcs.json")
+        plots.membership_functions(out / "memberships.png", fcs)
+        plots.policy_map(out / "policy.png", fcs,
+                         title=f"best FCS of learner {i}: command over (distance, ball angle)")
+        written += ["learning_curve.png", "trajectories.png", "memberships.png", "policy.png"]
     except ImportError as err:
         print(f"(no plots: {err})")
     print(f"wrote {', '.join(written)} to {out}/")
+    return 0
+
+
+def _rules(args) -> int:
+    from fqjax import deploy, rules
+    fcs = deploy.load(args.file)
+    if args.format == "fll":
+        print(rules.to_fll(fcs), end="")
+    else:
+        print(rules.format_table(rules.rule_table(fcs, args.sort), args.format), end="")
     return 0
 
 
@@ -195,7 +217,19 @@ def main(argv=None) -> int:
     b.add_argument("--out", default="bench.json", help="JSON output (bench.json)")
     b.add_argument("--protocol-learners", type=int, default=10000,
                    help="learners for the end-to-end full-protocol timing (0: skip)")
+    r = sub.add_parser("rules", help="print a saved FCS (fcs.json) as linguistic rules")
+    r.add_argument("file", help="a portable FCS file, e.g. runs/paper/fcs.json")
+    r.add_argument("--sort", choices=["rule", "fitness", "q", "dq", "fired"], default=None)
+    r.add_argument("--format", choices=["text", "md", "csv", "fll"], default="text",
+                   help="fll: the controller in the fuzzylite language")
     args = parser.parse_args(argv)
+    if args.command == "rules":
+        from fqjax.deploy import FCSFileError
+        try:
+            return _rules(args)
+        except (FCSFileError, ValueError) as err:
+            print(f"fqjax: error: {err}", file=sys.stderr)
+            return 2
     if args.command == "bench":
         from fqjax.bench import run_bench
         run_bench([int(x) for x in args.sizes.split(",")], args.repeats, out=args.out,

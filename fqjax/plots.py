@@ -90,3 +90,52 @@ def block_curves(path, curves, title: str = "", ylabel: str = "normalised payoff
     ax.legend(loc="upper left", fontsize=8)
     _save(fig, path)
     plt.close(fig)
+
+
+def membership_functions(path, fcs, title: str = "fuzzy partitions"):
+    """Each input's membership functions (a :class:`fqjax.deploy.FCS`)."""
+    from fqjax import deploy
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3))
+    for i, (ax, c) in enumerate(zip(axes, fcs.centers)):
+        lo, hi = (0.0, max(200.0, 1.5 * c[-1])) if i == 0 else (-np.pi / 2, np.pi / 2)
+        x = np.linspace(min(lo, c[0]), max(hi, c[-1]), 800).astype(np.float32)
+        mu = deploy.memberships(x, c, fcs.membership, fcs.plateau)
+        scale = 1.0 if i == 0 else 180.0 / np.pi
+        for label, m in zip(deploy.set_labels(len(c), i), mu):
+            ax.plot(x * scale, m, label=label)
+        ax.set(xlabel=deploy.INPUTS[i] + (" (cm)" if i == 0 else " (deg)"), ylim=(-0.05, 1.05))
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    _save(fig, path)
+    plt.close(fig)
+
+
+def policy_map(path, fcs, goal_angles_deg=(-30.0, 0.0, 30.0), title: str = "learned policy"):
+    """The FCS's command over the (distance, ball angle) plane, for a few goal angles."""
+    from matplotlib.colors import ListedColormap
+
+    from fqjax import deploy
+    plt = _pyplot()
+    ctrl = deploy.Controller(fcs)
+    d = np.linspace(0.0, 200.0, 161)
+    b = np.linspace(-90.0, 90.0, 181)
+    dd, bb = np.meshgrid(d, b)
+    cmap = ListedColormap(["tab:green", "tab:blue", "tab:orange", "tab:cyan", "tab:red",
+                           "tab:gray"])
+    fig, axes = plt.subplots(1, len(goal_angles_deg), figsize=(4 * len(goal_angles_deg), 3.6),
+                             sharey=True)
+    for ax, g in zip(np.atleast_1d(axes), goal_angles_deg):
+        obs = np.stack([dd.ravel(), np.radians(bb.ravel()),
+                        np.full(dd.size, np.radians(g))], axis=1).astype(np.float32)
+        cmd = ctrl.command(obs).reshape(dd.shape)
+        ax.pcolormesh(dd, bb, cmd, cmap=cmap, vmin=-0.5, vmax=5.5, shading="auto")
+        ax.set(xlabel="distance to ball (cm)", title=f"goal angle {g:+.0f} deg")
+    np.atleast_1d(axes)[0].set_ylabel("ball angle (deg, + = left)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(k)) for k in range(6)]
+    fig.legend(handles, deploy.COMMANDS, loc="lower center", ncol=6, fontsize=7)
+    fig.suptitle(title)
+    fig.subplots_adjust(bottom=0.25)
+    _save(fig, path)
+    plt.close(fig)

@@ -96,3 +96,53 @@ def population_summary(best_fcs):
     best_fcs = np.asarray(best_fcs)
     k = len(deploy.COMMANDS)
     return np.stack([np.bincount(best_fcs[:, m], minlength=k) for m in range(best_fcs.shape[1])])
+
+
+def to_fll(fcs: deploy.FCS, name: str = "fqjax_fcs") -> str:
+    """The FCS in the fuzzylite language (FLL), for pyfuzzylite / fuzzylite.
+
+    Inputs keep our partitions (``lock-range`` clamps inputs to the outer centres,
+    which is our shoulders); one output variable per command, a zero-order
+    Takagi-Sugeno system (``Constant 1`` consequents, ``WeightedSum``), so each
+    output is the summed strength of the rules whose winner is that command and
+    the argmax of the outputs (ties to the first) is our fuzzy vote. Supports the
+    ``triangle`` and ``trapezoid`` shapes with the ``vote`` inference.
+    """
+    if fcs.membership not in ("triangle", "trapezoid"):
+        raise ValueError(f"FLL export supports triangle and trapezoid sets, not {fcs.membership!r}")
+    if fcs.inference != "vote":
+        raise ValueError(f"FLL export supports inference='vote', not {fcs.inference!r}")
+    p = fcs.plateau if fcs.membership == "trapezoid" else 0.0
+    num = lambda v: f"{float(v):.9g}"  # noqa: E731
+    lines = [f"Engine: {name}",
+             "description: exported by fqjax: ABFQL fuzzy classifier system (fuzzy vote)"]
+    for i, (var, c) in enumerate(zip(deploy.INPUTS, fcs.centers)):
+        labels = deploy.set_labels(len(c), i)
+        lines += [f"InputVariable: {var}", "  enabled: true",
+                  f"  range: {num(c[0])} {num(c[-1])}", "  lock-range: true"]
+        for j, label in enumerate(labels):
+            if j > 0:
+                a, b = c[j - 1] + p * (c[j] - c[j - 1]), c[j] - p * (c[j] - c[j - 1])
+            if j < len(c) - 1:
+                cc, d = c[j] + p * (c[j + 1] - c[j]), c[j + 1] - p * (c[j + 1] - c[j])
+            if j == 0:
+                term = f"Ramp {num(d)} {num(cc)}"
+            elif j == len(c) - 1:
+                term = f"Ramp {num(a)} {num(b)}"
+            elif p == 0.0:
+                term = f"Triangle {num(a)} {num(c[j])} {num(d)}"
+            else:
+                term = f"Trapezoid {num(a)} {num(b)} {num(cc)} {num(d)}"
+            lines.append(f"  term: {label} {term}")
+    for cmd in deploy.COMMANDS:
+        lines += [f"OutputVariable: {cmd}", "  enabled: true", "  range: 0.000 1.000",
+                  "  lock-range: false", "  aggregation: none",
+                  "  defuzzifier: WeightedSum TakagiSugeno", "  default: 0.000",
+                  "  lock-previous: false", "  term: yes Constant 1.000"]
+    conj = "AlgebraicProduct" if fcs.tnorm == "product" else "Minimum"
+    lines += ["RuleBlock: rules", "  enabled: true", f"  conjunction: {conj}",
+              "  disjunction: none", "  implication: none", "  activation: General"]
+    for r in rule_table(fcs):
+        cond = r["if"].replace(" AND ", " and ")
+        lines.append(f"  rule: if {cond} then {r['then']} is yes")
+    return "\n".join(lines) + "\n"

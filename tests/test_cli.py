@@ -15,7 +15,8 @@ def test_train_writes_results_and_plots(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "mean payoff [95% CI]" in text and "BOTH poses" in text
     for name in ("blocks.csv", "trials.csv", "summary.json", "result.npz",
-                 "learning_curve.png", "trajectories.png"):
+                 "learning_curve.png", "trajectories.png", "fcs.json", "rules_population.csv",
+                 "memberships.png", "policy.png"):
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
     assert summary["learners"] == 5 and summary["params"]["nu"] == 20.0

@@ -139,3 +139,30 @@ def test_rule_table_formats_and_sorting(trained):
 def test_population_summary(trained):
     counts = fqjax.population_summary(trained.best_fcs)
     assert counts.shape == (27, 6) and np.all(counts.sum(axis=1) == 2)
+
+
+@pytest.mark.parametrize("kw", [{}, {"membership": "trapezoid", "tnorm": "min"}])
+def test_fll_export_runs_in_pyfuzzylite_with_the_same_commands(tmp_path, kw):
+    """pyfuzzylite, on the exported FLL, gives our command (argmax of its six
+    outputs) for every one of 10,000 random observations."""
+    fl = pytest.importorskip("fuzzylite")
+    config = fqjax.Config(blocks=1, trials_per_block=2, **kw)
+    r = fqjax.train(3, config, num_learners=1)
+    path = tmp_path / "fcs.json"
+    fqjax.save_fcs(path, r, 0)
+    fcs_file = deploy.load(path)
+    engine = fl.FllImporter().from_string(rules.to_fll(fcs_file))
+    obs = random_obs(10000, seed=1)
+    for i, name in enumerate(deploy.INPUTS):
+        engine.input_variable(name).value = obs[:, i].astype(np.float64)
+    engine.process()
+    outs = np.stack([np.asarray(engine.output_variable(c).value, np.float64)
+                     for c in deploy.COMMANDS])
+    np.testing.assert_array_equal(np.argmax(outs, axis=0), deploy.Controller(fcs_file).command(obs))
+
+
+def test_fll_export_rejects_what_fll_cannot_express(trained):
+    f = deploy.from_dict(rules.fcs_dict(trained, 0))
+    f.membership = "gaussian"
+    with pytest.raises(ValueError, match="triangle and trapezoid"):
+        rules.to_fll(f)
