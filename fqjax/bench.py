@@ -10,7 +10,6 @@ program the trainer calls 30 times; timings are wall clock, median of
 """
 from __future__ import annotations
 
-import json
 import os
 import platform
 import statistics

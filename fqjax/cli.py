@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
@@ -91,7 +90,7 @@ def _train(args) -> int:
         print(f"{b + 1:5d}  {block_pay[0][b]:.3f} [{block_pay[1][b]:.3f}, {block_pay[2][b]:.3f}]"
               f"     {block_suc[0][b]:.3f} [{block_suc[1][b]:.3f}, {block_suc[2][b]:.3f}]")
     steps = int(result.steps.sum())
-    print(f"\ngreedy test of each learner's best FCS of the last block (noise on):")
+    print("\ngreedy test of each learner's best FCS of the last block (noise on):")
     for i, name in enumerate(("pose A (50, 110, -30 deg)", "pose B (30, 140, 40 deg)")):
         r, lo, hi = pose_ci[i]
         print(f"  behind the ball from {name}: {r:.3f} [{lo:.3f}, {hi:.3f}]")

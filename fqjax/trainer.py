@@ -125,11 +125,6 @@ def to_last(tree):
     return jax.tree.map(lambda x: jnp.moveaxis(x, 0, -1), tree)
 
 
-def to_first(tree):
-    """Moves every leaf's last (learner) axis to the front."""
-    return jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), tree)
-
-
 def _programs(config: Config, env):
     """The jitted (init, block, test) programs for one (config, env).
 
