@@ -242,4 +242,10 @@ def validate_params(params: Params, num_learners: int | None = None) -> dict[str
         if rng is not None:
             _check_range(path, value.astype(np.float64), rng)
         batched[path] = value.ndim == 1
+    q_init, q_max = np.broadcast_arrays(np.asarray(params.q_init, np.float64),
+                                        np.asarray(params.q_max, np.float64))
+    outside = np.abs(q_init) > q_max
+    if np.any(outside):
+        raise ValueError(f"params.q_init = {q_init[outside].flat[0].item()!r} is outside "
+                         "[-q_max, q_max] (the q guard)")
     return batched

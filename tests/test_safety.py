@@ -1,0 +1,66 @@
+"""Bad input gives a clear error; valid extreme params never produce NaN or inf."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import fqjax
+
+FIELDS = ["alpha", "beta", "gamma", "lambda_", "chi", "eta", "nu", "dq0", "p_mut", "epsilon",
+          "xcs_eps", "f_init", "q_init", "phi_min", "q_max"]
+BAD_VALUES = st.one_of(st.just(float("nan")), st.just(float("inf")), st.just(-float("inf")),
+                       st.floats(-1e9, -1e-6), st.text(max_size=3), st.none(),
+                       st.lists(st.floats(0, 1), min_size=2, max_size=5))
+
+
+@settings(max_examples=200, deadline=None)
+@given(field=st.sampled_from(FIELDS), value=BAD_VALUES)
+def test_random_bad_params_give_a_clear_error(field, value):
+    params = fqjax.default_params().replace(**{field: value})
+    try:
+        fqjax.validate_params(params, num_learners=7)
+    except (ValueError, TypeError) as err:
+        assert f"params.{field}" in str(err)
+    else:
+        # Only values that really are valid may pass (e.g. a negative q_init).
+        assert field == "q_init" and isinstance(value, float) and math.isfinite(value)
+
+
+@settings(max_examples=60, deadline=None)
+@given(name=st.sampled_from(sorted(fqjax.MODES)), value=st.text(max_size=8))
+def test_random_bad_modes_give_a_clear_error(name, value):
+    if value in fqjax.MODES[name]:
+        return
+    with pytest.raises(ValueError, match=f"Config.{name} must be one of"):
+        fqjax.Config(**{name: value})
+
+
+EXTREMES = [
+    dict(alpha=1.0, beta=1.0, gamma=1.0, lambda_=1.0),          # largest steps, no decay
+    dict(alpha=1e-7, beta=1e-7, chi=1e-7),
+    dict(nu=1e6, dq0=0.0, eta=1e6, f_init=0.0),                 # zero-fitness rows
+    dict(nu=0.0, dq0=1e6, chi=1.0, p_mut=1.0, epsilon=1.0),
+    dict(q_init=-1e-3, q_max=1e-3, phi_min=0.99),               # nothing active
+]
+
+
+@pytest.mark.parametrize("extra", EXTREMES)
+@pytest.mark.parametrize("selection, accuracy", [("paper", "exp"), ("xcs", "power"),
+                                                 ("egreedy", "signed")])
+def test_extreme_valid_params_stay_finite(extra, selection, accuracy):
+    config = fqjax.Config(blocks=1, trials_per_block=3, selection=selection, accuracy=accuracy)
+    p = fqjax.default_params().replace(**extra)
+    noisy = p.env.replace(motion_noise=2.0, heading_noise=3.0, sense_noise_d=3.0,
+                          sense_noise_angle=3.0, memory_noise_growth=10.0)
+    r = fqjax.train(0, config, p.replace(env=noisy), num_learners=4)
+    for leaf in (r.state.q, r.state.dq, r.state.fitness, r.payoff):
+        assert np.all(np.isfinite(leaf))
+    assert np.all((r.payoff >= 0) & (r.payoff <= 1))
+    assert np.all(np.abs(r.state.q) <= float(p.q_max) + 1e-6)
+
+
+def test_q_init_must_lie_inside_the_q_guard():
+    with pytest.raises(ValueError, match=r"params.q_init = -50.0 is outside \[-q_max, q_max\]"):
+        fqjax.validate_params(fqjax.default_params().replace(q_init=-50.0, q_max=1.0))
