@@ -1,12 +1,15 @@
 """Does the faithful `paper` mode learn anywhere? A random search (issue 3).
 
+(``--selection egreedy`` or ``xcs`` runs the same search for the other modes, with
+epsilon sampled too, as a yardstick of what the task allows.)
+
 Samples learner hyperparameters log-uniformly (nu, dq0, chi, alpha, p_mut) and
 uniformly (gamma, lambda, f_init / eta), for each structural variant (credit,
 accuracy kind, fitness update, camera on/off), SEEDS learners per sample, all
 in one batched `fqjax.train` call per variant; then re-runs the best samples
 of each variant with more seeds. Writes JSON to OUT. Usage:
 
-    python sweeps/paper_search.py --samples 128 --seeds 8 --out runs/paper_search
+    python sweeps/mode_search.py --selection paper --samples 128 --seeds 8 --out runs/search
 """
 from __future__ import annotations
 
@@ -23,21 +26,22 @@ VARIANTS = [
 ]
 
 
-def sample(rng, n):
+def sample(rng, n, epsilon=False):
     import numpy as np
     lu = lambda lo, hi: np.exp(rng.uniform(np.log(lo), np.log(hi), n)).astype(np.float32)  # noqa
     return {"nu": lu(1, 1e4), "dq0": lu(1e-6, 1e-2), "chi": lu(0.01, 1.0),
             "alpha": lu(0.01, 1.0), "p_mut": lu(0.005, 0.3),
             "gamma": rng.uniform(0.5, 0.99, n).astype(np.float32),
             "lambda_": rng.uniform(0.0, 0.95, n).astype(np.float32),
-            "f_init": rng.uniform(0.0, 1.0, n).astype(np.float32)}
+            "f_init": rng.uniform(0.0, 1.0, n).astype(np.float32),
+            **({"epsilon": lu(0.005, 0.5)} if epsilon else {})}
 
 
-def run(variant, camera, hp, seeds, seed0=0):
+def run(variant, camera, hp, seeds, seed0=0, selection="paper"):
     import numpy as np
 
     import fqjax
-    config = fqjax.Config(selection="paper", **variant)
+    config = fqjax.Config(selection=selection, **variant)
     n = len(next(iter(hp.values())))
     rep = {k: np.repeat(v, seeds) for k, v in hp.items()}
     p = fqjax.default_params(config)
@@ -56,7 +60,10 @@ def main():
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--top", type=int, default=4)
     ap.add_argument("--confirm-seeds", type=int, default=128)
-    ap.add_argument("--out", default="runs/paper_search")
+    ap.add_argument("--out", default="runs/search")
+    ap.add_argument("--selection", default="paper", choices=["paper", "xcs", "egreedy"])
+    ap.add_argument("--variants", type=int, default=len(VARIANTS),
+                    help="use only the first K structural variants")
     args = ap.parse_args()
     use_all_cores()
     import numpy as np
@@ -64,14 +71,14 @@ def main():
     from fqjax import io
     rng = np.random.default_rng(0)
     results = []
-    for variant in VARIANTS:
+    for variant in VARIANTS[:args.variants]:
         for camera in (True, False):
-            hp = sample(rng, args.samples)
-            both, first, last = run(variant, camera, hp, args.seeds)
+            hp = sample(rng, args.samples, epsilon=args.selection == "egreedy")
+            both, first, last = run(variant, camera, hp, args.seeds, selection=args.selection)
             top = np.argsort(-(last + both))[:args.top]
             conf = run(variant, camera, {k: v[top] for k, v in hp.items()},
-                       args.confirm_seeds, seed0=1)
-            entry = {"variant": variant, "camera": camera,
+                       args.confirm_seeds, seed0=1, selection=args.selection)
+            entry = {"selection": args.selection, "variant": variant, "camera": camera,
                      "search_best_test_both": float(both.max()),
                      "search_mean_payoff_block1": float(first.mean()),
                      "search_mean_payoff_block30": float(last.mean()),
@@ -88,7 +95,7 @@ def main():
                   f"confirmed best test-both {best['test_both']:.3f} "
                   f"(payoff {best['payoff_block1']:.3f} -> {best['payoff_block30']:.3f})",
                   flush=True)
-    io.write_json(Path(args.out) / "paper_search.json", results)
+    io.write_json(Path(args.out) / f"{args.selection}_search.json", results)
 
 
 if __name__ == "__main__":
