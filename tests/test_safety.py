@@ -64,3 +64,17 @@ def test_extreme_valid_params_stay_finite(extra, selection, accuracy):
 def test_q_init_must_lie_inside_the_q_guard():
     with pytest.raises(ValueError, match=r"params.q_init = -50.0 is outside \[-q_max, q_max\]"):
         fqjax.validate_params(fqjax.default_params().replace(q_init=-50.0, q_max=1.0))
+
+
+@pytest.mark.slow
+def test_long_run_has_no_nan():
+    """>= 1e8 padded learner-steps (4096 learners x 300 trials x 100 steps) with
+    hard-but-valid params, then a NaN/inf check of the whole final state."""
+    p = fqjax.default_params().replace(alpha=1.0, beta=1.0, gamma=1.0, lambda_=1.0, nu=1e4,
+                                       dq0=0.0, chi=1.0)
+    p = p.replace(env=p.env.replace(sense_noise_angle=1.0, memory_noise_growth=5.0))
+    for selection in ("paper", "egreedy"):
+        r = fqjax.train(0, fqjax.Config(selection=selection), p, num_learners=4096)
+        assert 4096 * r.payoff.shape[1] * 100 >= 1e8
+        for leaf in (r.state.q, r.state.dq, r.state.fitness, r.payoff):
+            assert np.all(np.isfinite(leaf)), selection
