@@ -145,11 +145,14 @@ class Params:
     [-q_max, q_max] (a guard against divergence); env: the environment's numbers.
     """
 
-    alpha: Any = 0.1
+    # alpha, gamma, lambda_, chi and epsilon: from a random search of the egreedy
+    # baseline (README, "Does ... learn"), rounded and re-checked; the paper mode
+    # learns with none of the values searched.
+    alpha: Any = 0.2
     beta: Any = 1.0
-    gamma: Any = 0.9
-    lambda_: Any = 0.7
-    chi: Any = 0.2
+    gamma: Any = 0.8
+    lambda_: Any = 0.75
+    chi: Any = 0.6
     eta: Any = 1.0
     nu: Any = 1.0
     dq0: Any = 1e-4
