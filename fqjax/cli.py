@@ -156,6 +156,36 @@ def _train(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from fqjax import sweep as sw
+    spec = sw.load(args.file)
+    total = len(spec.configs) * spec.seeds
+    blocks = {c.blocks * c.trials_per_block for _, _, c, _ in spec.configs}
+    print(f"fqjax sweep {args.file}: {len(spec.configs)} configurations x {spec.seeds} seeds "
+          f"= {total} learners -> {args.out}/", flush=True)
+    try:
+        from tqdm import tqdm
+        bar = tqdm(total=total, unit="learner", file=sys.stderr, dynamic_ncols=True)
+    except ImportError:  # pragma: no cover
+        bar = None
+    t0 = time.perf_counter()
+    done = [0]
+
+    def progress(n, units, learners):
+        done[0] += learners
+        rate = done[0] * max(blocks) * 100 / max(time.perf_counter() - t0, 1e-9)
+        if bar is not None:
+            bar.set_postfix_str(f"{rate / 1e6:.2f} M padded learner-steps/s")
+            bar.update(learners)
+
+    path = sw.run_sweep(spec, args.out, progress)
+    if bar is not None:
+        bar.close()
+    print(Path(args.out, "summary.csv").read_text(), end="")
+    print(f"wrote {path}, summary.csv, manifest.json")
+    return 0
+
+
 def _rules(args) -> int:
     from fqjax import deploy, rules
     fcs = deploy.load(args.file)
@@ -216,12 +246,22 @@ def main(argv=None) -> int:
     b.add_argument("--out", default="bench.json", help="JSON output (bench.json)")
     b.add_argument("--protocol-learners", type=int, default=10000,
                    help="learners for the end-to-end full-protocol timing (0: skip)")
+    sw = sub.add_parser("sweep", help="run (or resume) a declarative sweep file")
+    sw.add_argument("file", help="a sweep file, e.g. sweeps/selection.toml")
+    sw.add_argument("--out", required=True, help="results folder (resumed if it exists)")
     r = sub.add_parser("rules", help="print a saved FCS (fcs.json) as linguistic rules")
     r.add_argument("file", help="a portable FCS file, e.g. runs/paper/fcs.json")
     r.add_argument("--sort", choices=["rule", "fitness", "q", "dq", "fired"], default=None)
     r.add_argument("--format", choices=["text", "md", "csv", "fll"], default="text",
                    help="fll: the controller in the fuzzylite language")
     args = parser.parse_args(argv)
+    if args.command == "sweep":
+        from fqjax.sweep import SweepError
+        try:
+            return _sweep(args)
+        except SweepError as err:
+            print(f"fqjax: error: {err}", file=sys.stderr)
+            return 2
     if args.command == "rules":
         from fqjax.deploy import FCSFileError
         try:

@@ -250,7 +250,9 @@ def train(key, config: Config | None = None, params: Params | None = None,
       env: the environment (default ``ChaseBall()``); its ``max_steps`` is the
         trial length. Environment numbers come from ``params.env``.
       learner_ids: i32[N] ids whose keys ``fold_in(key, id)`` the learners use
-        (default ``arange(N)``); learner i's results depend only on its id.
+        (default ``arange(N)``); learner i's results depend only on its id and
+        params. Equal ids give equal random numbers (paired comparisons across
+        configurations in one batch, as sweeps do).
       devices: the devices to split the learners across (default: all local
         devices; on a CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=C``
         before JAX starts gives C CPU devices, one per core, which runs faster
@@ -281,8 +283,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
         if ids.shape != (num_learners,) or not np.issubdtype(ids.dtype, np.integer):
             raise ValueError(f"learner_ids must be ints of shape ({num_learners},), "
                              f"got {ids.dtype} {ids.shape}")
-        if len(np.unique(ids)) != num_learners or ids.min() < 0:
-            raise ValueError("learner_ids must be distinct and non-negative")
+        if ids.min() < 0 or ids.max() >= 2 ** 31 - 2 ** 20:
+            raise ValueError("learner_ids must be non-negative and below 2**31 - 2**20")
         ids = ids.astype(np.int32)
 
     devices = list(jax.local_devices() if devices is None else devices)

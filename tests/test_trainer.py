@@ -159,7 +159,7 @@ def test_bad_train_arguments():
     with pytest.raises(ValueError, match="num_learners"):
         fqjax.train(0, CFG, num_learners=0)
     with pytest.raises(ValueError, match="learner_ids"):
-        fqjax.train(0, CFG, num_learners=2, learner_ids=[1, 1])
+        fqjax.train(0, CFG, num_learners=2, learner_ids=[1, -1])
     with pytest.raises(ValueError, match="params.env"):
         fqjax.train(0, CFG, num_learners=1, env=ChaseBall(params=fqjax.Params().env.replace(fov=0.2)))
 

@@ -1,0 +1,104 @@
+"""Declarative sweeps: validation, tidy results, kill-and-resume."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fqjax import sweep as sw
+
+TINY = """
+[sweep]
+seeds = 6
+chunk = 4
+seed = 3
+[config]
+blocks = 2
+trials_per_block = 2
+[[grid]]
+selection = ["paper", "egreedy"]
+"env.camera" = [true, false]
+[[grid]]
+nu = [1.0, 50.0]
+"""
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[sweep]\nseedz = 3\n", r"\[sweep\] unknown key 'seedz'"),
+    ("[sweep]\nseeds = 'many'\n", r"\[sweep\] seeds must be int"),
+    ("[sweep]\nseeds = 0\n", r"seeds must be >= 1"),
+    ("[params]\nalpah = 0.1\n", r"unknown key 'alpah'"),
+    ("[params]\nalpha = 'x'\n", r"alpha must be a number"),
+    ("[params]\nselection = 'xcs'\n", r"is a Config field"),
+    ("[[grid]]\nalpha = [0.1, 2.0]\n", r"'alpha': 2.0}: params.alpha = 2.0 is outside"),
+    ("[[grid]]\nselection = ['paper', 'greedy']\n", r"Config.selection must be one of"),
+    ("[[grid]]\nnu = 3\n", r"nu must be a non-empty list"),
+    ("[bogus]\n", r"unknown table"),
+    ("[sweep\n", r"not valid TOML"),
+])
+def test_bad_sweep_files_are_rejected_by_key(text, match):
+    with pytest.raises(sw.SweepError, match=match):
+        sw.parse(text)
+
+
+def test_expansion_and_grouping():
+    spec = sw.parse(TINY)
+    assert len(spec.configs) == 6          # 2 x 2 + 2
+    units = sw._chunks(spec)
+    assert len({u[3] for u in units}) == 2  # paper and egreedy: two compiled programs
+    assert sum(len(u[2]) for u in units) == 6 * 6
+
+
+def _run_cli(folder, wait_for_chunk=False):
+    cmd = [sys.executable, "-m", "fqjax.cli", "sweep", str(folder / "tiny.toml"),
+           "--out", str(folder / "out")]
+    if not wait_for_chunk:
+        subprocess.run(cmd, check=True, capture_output=True)
+        return
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    chunks = folder / "out" / "chunks"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (chunks.exists() and list(chunks.glob("g*.csv"))):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+
+def test_kill_and_resume_gives_identical_results(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        d.mkdir()
+        (d / "tiny.toml").write_text(TINY)
+    _run_cli(a)                                   # uninterrupted
+    _run_cli(b, wait_for_chunk=True)              # SIGKILL after the first chunk
+    done = sorted(p.name for p in (b / "out" / "chunks").glob("g*.csv"))
+    assert 1 <= len(done) < len(sw._chunks(sw.parse(TINY)))
+    assert not (b / "out" / "results.csv").exists()
+    _run_cli(b)                                   # resume
+    assert (a / "out" / "results.csv").read_text() == (b / "out" / "results.csv").read_text()
+    assert (a / "out" / "summary.csv").read_text() == (b / "out" / "summary.csv").read_text()
+    table = sw.read_results(b / "out")
+    assert set(table) >= {"config_id", "selection", "env.camera", "nu", "seed", "block",
+                          "payoff", "success"}
+    assert len(table["seed"]) == 6 * 6 * 3       # 2 blocks + the greedy test per learner
+    leftovers = [p for p in (b / "out").rglob(".*") if p.is_file()]
+    assert not leftovers, leftovers
+
+
+def test_other_sweep_into_same_folder_is_refused(tmp_path):
+    spec = sw.parse(TINY)
+    (tmp_path / "sweep.toml").write_text("[sweep]\nseeds = 1\n")
+    with pytest.raises(sw.SweepError, match="different sweep"):
+        sw.run_sweep(spec, tmp_path)
+
+
+def test_shipped_sweep_files_parse():
+    root = os.path.join(os.path.dirname(__file__), "..", "sweeps")
+    for name in ("paper.toml", "selection.toml", "sensitivity.toml"):
+        spec = sw.load(os.path.join(root, name))
+        assert spec.configs and spec.seeds >= 64
+    assert len(sw.load(os.path.join(root, "sensitivity.toml")).configs) == 20 + 12
+    np.testing.assert_equal(len(sw.load(os.path.join(root, "selection.toml")).configs), 6)
