@@ -213,10 +213,13 @@ def run_sweep(sweep: Sweep, out, progress=None):
             progress(n + 1, len(units), len(learners))
     # Merge: the final table is a pure function of the chunk files.
     lines = [header]
-    for g, c, _, _ in units:
+    for g, c, learners, config in units:
         body = (out / "chunks" / f"g{g:03d}_c{c:05d}.csv").read_text().splitlines()
-        if not body or body[0] != ",".join(header):
-            raise SweepError(f"{out}/chunks/g{g:03d}_c{c:05d}.csv is corrupt; delete it and rerun")
+        expected = 1 + len(learners) * (config.blocks + 1)
+        if (len(body) != expected or body[0] != ",".join(header)
+                or any(line.count(",") != len(header) - 1 for line in body)):
+            raise SweepError(f"{out}/chunks/g{g:03d}_c{c:05d}.csv is corrupt (expected "
+                             f"{expected} lines of {len(header)} fields); delete it and rerun")
         lines += [line.split(",") for line in body[1:]]
     io.write_text(out / "results.csv", "\n".join(",".join(x) for x in lines) + "\n")
     _summary(out, lines, axes)
@@ -231,6 +234,8 @@ def run_sweep(sweep: Sweep, out, progress=None):
 
 
 def _summary(out, lines, axes):
+    from scipy.stats import trim_mean
+
     from fqjax.stats import bootstrap_mean_ci, wilson_ci
     header, rows = lines[0], lines[1:]
     col = {name: i for i, name in enumerate(header)}
@@ -248,8 +253,7 @@ def _summary(out, lines, axes):
         e = by[cid]
         x = np.asarray(e["final"])
         mean, lo, hi = bootstrap_mean_ci(x)
-        q25, q75 = np.percentile(x, [25, 75])
-        iqm = float(x[(x >= q25) & (x <= q75)].mean())
+        iqm = float(trim_mean(x, 0.25))   # interquartile mean
         rate, rlo, rhi = wilson_ci(sum(e["test"]), len(e["test"]))
         out_rows.append([cid, *e["values"], len(x), float(mean), float(lo), float(hi), iqm,
                          rate, rlo, rhi])

@@ -102,3 +102,13 @@ def test_shipped_sweep_files_parse():
         assert spec.configs and spec.seeds >= 64
     assert len(sw.load(os.path.join(root, "sensitivity.toml")).configs) == 20 + 12
     np.testing.assert_equal(len(sw.load(os.path.join(root, "selection.toml")).configs), 6)
+
+
+def test_corrupted_chunk_is_reported_not_reused(tmp_path):
+    spec = sw.parse(TINY.replace("seeds = 6", "seeds = 2"))
+    sw.run_sweep(spec, tmp_path)
+    chunk = sorted((tmp_path / "chunks").glob("g*.csv"))[0]
+    lines = chunk.read_text().splitlines()
+    chunk.write_text("\n".join(lines[:-2]) + "\n")          # lose two rows
+    with pytest.raises(sw.SweepError, match="is corrupt"):
+        sw.run_sweep(spec, tmp_path)
