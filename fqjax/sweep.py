@@ -17,6 +17,11 @@ A sweep file::
     selection = ["paper", "xcs", "egreedy"]
     "env.camera" = [true, false]
 
+    [[random]]          # n random configurations; numbers uniform or log-uniform
+    n = 32
+    nu = {low = 1.0, high = 1e4, log = true}
+    gamma = {low = 0.5, high = 0.99}
+
 Grid keys name a ``Config`` field (static: one compiled program per distinct
 config), a ``Params`` field, or ``env.NAME``. Everything is checked before anything
 compiles; errors name the key. ``run_sweep`` groups configurations that share
@@ -90,10 +95,10 @@ def parse(text: str, source: str = "<string>") -> Sweep:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SweepError(f"{source}: not valid TOML: {err}") from None
-    unknown = set(doc) - {"sweep", "config", "params", "grid"}
+    unknown = set(doc) - {"sweep", "config", "params", "grid", "random"}
     if unknown:
         raise SweepError(f"{source}: unknown table(s) {sorted(unknown)}; "
-                         "use [sweep], [config], [params], [[grid]]")
+                         "use [sweep], [config], [params], [[grid]], [[random]]")
     head = doc.get("sweep", {})
     for k, v in head.items():
         if k not in _SWEEP_KEYS:
@@ -118,7 +123,8 @@ def parse(text: str, source: str = "<string>") -> Sweep:
         if k in _CONFIG_FIELDS:
             raise SweepError(f"{source}: [params] {k!r} is a Config field: put it in [config]")
         base_params = _apply(base_kw, base_params, k, v, f"{source}: [params]")
-    grids = doc.get("grid", [{}])
+    # Without any axis the sweep is the base configuration alone.
+    grids = doc.get("grid", [] if "random" in doc else [{}])
     if isinstance(grids, dict):
         grids = [grids]
     points = []
@@ -132,6 +138,31 @@ def parse(text: str, source: str = "<string>") -> Sweep:
             point = dict(zip(keys, values))
             if point not in points:
                 points.append(point)
+    randoms = doc.get("random", [])
+    if isinstance(randoms, dict):
+        randoms = [randoms]
+    rng = np.random.default_rng(head.get("seed", 0))
+    for g, spec in enumerate(randoms):
+        n = spec.get("n")
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise SweepError(f"{source}: [[random]] #{g + 1} needs n = a positive int, got {n!r}")
+        draws = {}
+        for k, v in spec.items():
+            if k == "n":
+                continue
+            where = f"{source}: [[random]] #{g + 1} {k}"
+            if not isinstance(v, dict) or set(v) - {"low", "high", "log"} \
+                    or not {"low", "high"} <= set(v):
+                raise SweepError(f"{where} must be {{low = ..., high = ..., log = false}}, got {v!r}")
+            lo, hi, log = v["low"], v["high"], v.get("log", False)
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (lo, hi)) \
+                    or not lo < hi or (log and lo <= 0) or not isinstance(log, bool):
+                raise SweepError(f"{where}: need numbers low < high (> 0 when log), got {v!r}")
+            u = rng.random(n)
+            draws[k] = (np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if log
+                        else lo + u * (hi - lo)).tolist()
+        for i in range(n):
+            points.append({k: float(np.float32(d[i])) for k, d in draws.items()})
     configs = []
     for cid, point in enumerate(points):
         kw, params = dict(base_kw), base_params

@@ -112,3 +112,26 @@ def test_corrupted_chunk_is_reported_not_reused(tmp_path):
     chunk.write_text("\n".join(lines[:-2]) + "\n")          # lose two rows
     with pytest.raises(sw.SweepError, match="is corrupt"):
         sw.run_sweep(spec, tmp_path)
+
+
+def test_random_axes():
+    text = """
+[sweep]
+seeds = 2
+seed = 7
+[[random]]
+n = 5
+nu = {low = 1.0, high = 1e4, log = true}
+gamma = {low = 0.5, high = 0.99}
+"""
+    a, b = sw.parse(text), sw.parse(text)
+    assert len(a.configs) == 5
+    nus = [p["nu"] for _, p, _, _ in a.configs]
+    assert all(1.0 <= v <= 1e4 for v in nus) and nus == [p["nu"] for _, p, _, _ in b.configs]
+    assert all(0.5 <= p["gamma"] <= 0.99 for _, p, _, _ in a.configs)
+    with pytest.raises(sw.SweepError, match=r"\[\[random\]\] #1 nu: need numbers low < high"):
+        sw.parse("[[random]]\nn = 2\nnu = {low = 0.0, high = 1.0, log = true}\n")
+    with pytest.raises(sw.SweepError, match="needs n = a positive int"):
+        sw.parse("[[random]]\nnu = {low = 1.0, high = 2.0}\n")
+    with pytest.raises(sw.SweepError, match="params.alpha = "):
+        sw.parse("[[random]]\nn = 3\nalpha = {low = 0.5, high = 3.0}\n")
