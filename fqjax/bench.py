@@ -65,17 +65,18 @@ def trainer_row(n, config, params, env, repeats, devices=None):
     sec = statistics.median(times)
     live = int(np.asarray(out_box["out"][1].steps)[:n].sum())
     padded = n * config.trials_per_block * env.max_steps
-    state_bytes = sum(x.nbytes for x in jax.tree.leaves(state)) / state_bytes_n(state)
+    state_bytes = sum(x.nbytes for x in jax.tree.leaves(state)) / _padded_learners(state)
     mem = compiled.memory_analysis()
     temp = getattr(mem, "temp_size_in_bytes", 0) if mem is not None else 0
     return {"learners": n, "devices": len(devices or jax.local_devices()),
             "compile_s": round(compile_s, 3), "block_s": round(sec, 4),
             "live_steps_per_s": live / sec, "padded_steps_per_s": padded / sec,
             "live_fraction": live / padded, "state_bytes_per_learner": state_bytes,
-            "program_temp_bytes_per_learner": temp / state_bytes_n(state)}
+            "program_temp_bytes_per_learner": temp / _padded_learners(state)}
 
 
-def state_bytes_n(state):
+def _padded_learners(state):
+    """Learners in a (learner-last) state, padding included."""
     return jax.tree.leaves(state)[0].shape[-1]
 
 

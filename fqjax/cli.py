@@ -41,7 +41,7 @@ def _train(args) -> int:
     import jax
 
     from fqjax import io, stats
-    from fqjax.config import Config, default_params, validate_params
+    from fqjax.config import Config, default_params
     from fqjax.greedy import play
     from fqjax.trainer import test_fcs, train
 
@@ -51,7 +51,6 @@ def _train(args) -> int:
     if args.no_camera:
         params = params.replace(env=params.env.replace(camera=False))
     params = _parse_set(args.set, params)
-    validate_params(params)
     out = Path(args.out)
     print(f"fqjax train: {args.learners} learners, seed {args.seed}, selection={config.selection}, "
           f"camera={'on' if bool(params.env.camera) else 'off'}, {config.blocks} blocks x "
