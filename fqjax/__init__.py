@@ -34,6 +34,17 @@ _EXPORTS = {
     "save_fcs": "fqjax.rules",
     "rule_table": "fqjax.rules",
     "population_summary": "fqjax.rules",
+    "sweep": "fqjax.sweeps",
+    "load_sweep": ("fqjax.sweeps", "load"),
+    "parse_sweep": ("fqjax.sweeps", "parse"),
+    "SweepError": "fqjax.sweeps",
+    "read_results": "fqjax.results",
+    "ResultsError": "fqjax.results",
+    "seed_study": ("fqjax.seeds", "study"),
+    "seed_report": ("fqjax.seeds", "report"),
+    "bootstrap_mean_ci": "fqjax.stats",
+    "wilson_ci": "fqjax.stats",
+    "probability_of_improvement": "fqjax.stats",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]
@@ -43,7 +54,8 @@ def __getattr__(name):
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'fqjax' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    module, attr = module if isinstance(module, tuple) else (module, name)
+    value = getattr(importlib.import_module(module), attr)
     globals()[name] = value
     return value
 

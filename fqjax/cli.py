@@ -155,33 +155,95 @@ def _train(args) -> int:
     return 0
 
 
-def _sweep(args) -> int:
-    from fqjax import sweep as sw
-    spec = sw.load(args.file)
+def _distributed(args):
+    """``jax.distributed.initialize`` from the flags (or, with ``--distributed``
+    alone, from the cluster's environment: SLURM, Open MPI, TPU pods)."""
+    if not (args.distributed or args.coordinator or args.num_processes is not None):
+        return
+    import jax
+    kw = {}
+    if args.coordinator:
+        kw["coordinator_address"] = args.coordinator
+    if args.num_processes is not None:
+        kw["num_processes"] = args.num_processes
+    if args.process_id is not None:
+        kw["process_id"] = args.process_id
+    jax.distributed.initialize(**kw)
+
+
+def _run_sweep(spec, out, what):
+    """Runs a parsed sweep with a progress bar; returns the results path (None when
+    other processes of a multi-host run still hold chunks)."""
+    from fqjax import sweeps
     total = len(spec.configs) * spec.seeds
-    blocks = {c.blocks * c.trials_per_block for _, _, c, _ in spec.configs}
-    print(f"fqjax sweep {args.file}: {len(spec.configs)} configurations x {spec.seeds} seeds "
-          f"= {total} learners -> {args.out}/", flush=True)
+    print(f"{what}: {len(spec.configs)} configuration(s) x {spec.seeds} seeds "
+          f"= {total:,} learners -> {out}/", flush=True)
     try:
         from tqdm import tqdm
         bar = tqdm(total=total, unit="learner", file=sys.stderr, dynamic_ncols=True)
     except ImportError:  # pragma: no cover
         bar = None
     t0 = time.perf_counter()
-    done = [0]
+    steps = [0]
 
-    def progress(n, units, learners):
-        done[0] += learners
-        rate = done[0] * max(blocks) * 100 / max(time.perf_counter() - t0, 1e-9)
+    def progress(n, units, learners, live_steps):
+        steps[0] += live_steps
+        rate = steps[0] / max(time.perf_counter() - t0, 1e-9)
         if bar is not None:
-            bar.set_postfix_str(f"{rate / 1e6:.2f} M padded learner-steps/s")
+            bar.set_postfix_str(f"chunk {n}/{units}, {rate / 1e6:.2f} M learner-steps/s")
             bar.update(learners)
 
-    path = sw.run_sweep(spec, args.out, progress)
+    path = sweeps.run(spec, out, progress)
     if bar is not None:
         bar.close()
-    print(Path(args.out, "summary.csv").read_text(), end="")
-    print(f"wrote {path}, summary.csv, manifest.json")
+    wall = time.perf_counter() - t0
+    print(f"{steps[0]:,} live learner-steps run in {wall:.1f} s", flush=True)
+    if path is None:
+        print("chunks of other processes are still running; the last process to finish "
+              "writes the tables")
+    return path
+
+
+def _sweep(args) -> int:
+    from fqjax import sweeps
+    spec = sweeps.load(args.file)
+    _distributed(args)
+    path = _run_sweep(spec, args.out, f"fqjax sweep {args.file}")
+    if path is not None:
+        print(Path(args.out, "summary.csv").read_text(), end="")
+        print(f"wrote {path.name}, learners.csv, curves.csv, summary.csv, manifest.json "
+              f"to {args.out}/ (fqjax plot {args.out} draws them)")
+    return 0
+
+
+def _seeds(args) -> int:
+    from fqjax import io, seeds
+    set_kw = seeds.parse_assignments(args.set, "--set")
+    if args.selection:
+        set_kw["selection"] = args.selection
+    vs_kw = seeds.parse_assignments(args.vs, "--vs")
+    spec = seeds.study(args.learners, args.seed, args.chunk, set_kw, vs_kw)
+    _distributed(args)
+    if _run_sweep(spec, args.out, "fqjax seeds") is None:
+        return 0
+    rep = seeds.report(args.out)
+    io.write_json(Path(args.out, "report.json"), rep)
+    print(seeds.format_report(rep), end="")
+    written = ["report.json"]
+    if not args.no_plots:
+        try:
+            from fqjax.sweep_plots import plot
+            written += [str(p.relative_to(args.out)) for p in plot(args.out)]
+        except ImportError as err:
+            print(f"(no plots: {err})")
+    print(f"wrote {', '.join(written)} and the sweep tables to {args.out}/")
+    return 0
+
+
+def _plot(args) -> int:
+    from fqjax.sweep_plots import plot
+    for p in plot(args.dir, args.format):
+        print(p)
     return 0
 
 
@@ -248,17 +310,40 @@ def main(argv=None) -> int:
     sw = sub.add_parser("sweep", help="run (or resume) a declarative sweep file")
     sw.add_argument("file", help="a sweep file, e.g. sweeps/selection.toml")
     sw.add_argument("--out", required=True, help="results folder (resumed if it exists)")
+    s = sub.add_parser("seeds", help="a seed study of the paper protocol (resumable); "
+                       "--vs compares a second configuration")
+    s.add_argument("--learners", type=int, default=1000, help="learners per configuration")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--chunk", type=int, default=2048, help="learners per chunk (2048)")
+    s.add_argument("--out", default="runs/seeds", help="results folder (resumed if it exists)")
+    s.add_argument("--selection", choices=MODES["selection"], default=None)
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change the base configuration: a Config field, a param or env.NAME")
+    s.add_argument("--vs", action="append", default=[], metavar="KEY=VALUE",
+                   help="compare with the base changed so, e.g. --vs selection=egreedy")
+    s.add_argument("--no-plots", action="store_true")
+    for p in (sw, s):
+        g = p.add_argument_group("several hosts (jax.distributed; see the README)")
+        g.add_argument("--distributed", action="store_true",
+                       help="jax.distributed.initialize() from the cluster environment")
+        g.add_argument("--coordinator", default=None, metavar="HOST:PORT")
+        g.add_argument("--num-processes", type=int, default=None)
+        g.add_argument("--process-id", type=int, default=None)
+    pl = sub.add_parser("plot", help="draw a sweep folder: curves, heatmaps, distributions")
+    pl.add_argument("dir", help="a folder written by fqjax sweep or fqjax seeds")
+    pl.add_argument("--format", default="png", choices=["png", "pdf", "svg"])
     r = sub.add_parser("rules", help="print a saved FCS (fcs.json) as linguistic rules")
     r.add_argument("file", help="a portable FCS file, e.g. runs/paper/fcs.json")
     r.add_argument("--sort", choices=["rule", "fitness", "q", "dq", "fired"], default=None)
     r.add_argument("--format", choices=["text", "md", "csv", "fll"], default="text",
                    help="fll: the controller in the fuzzylite language")
     args = parser.parse_args(argv)
-    if args.command == "sweep":
-        from fqjax.sweep import SweepError
+    if args.command in ("sweep", "seeds", "plot"):
+        from fqjax.results import ResultsError
+        from fqjax.sweeps import SweepError
         try:
-            return _sweep(args)
-        except SweepError as err:
+            return {"sweep": _sweep, "seeds": _seeds, "plot": _plot}[args.command](args)
+        except (SweepError, ResultsError) as err:
             print(f"fqjax: error: {err}", file=sys.stderr)
             return 2
     if args.command == "rules":

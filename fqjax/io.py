@@ -25,9 +25,22 @@ def atomic_path(path):
             os.unlink(tmp)
 
 
+#: How result files are opened for writing; tests swap in a failing writer
+#: (a full disk) to check that a failed write leaves no partial file.
+_open = open
+
+
+@contextlib.contextmanager
+def atomic_open(path):
+    """A text file handle on a temporary file that becomes ``path`` only if the
+    block completes."""
+    with atomic_path(path) as tmp, _open(tmp, "w") as f:
+        yield f
+
+
 def write_text(path, text: str):
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
+    with atomic_open(path) as f:
+        f.write(text)
 
 
 def write_json(path, obj):

@@ -19,9 +19,9 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path):
+def _save(fig, path, fmt: str = "png"):
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=fmt)
 
 
 def learning_curve(path, trial_stats, block_stats, trials_per_block: int, title: str = ""):

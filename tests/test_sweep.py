@@ -1,4 +1,5 @@
 """Declarative sweeps: validation, tidy results, kill-and-resume."""
+import json
 import os
 import signal
 import subprocess
@@ -8,7 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from fqjax import sweep as sw
+from fqjax import results
+from fqjax import sweeps as sw
 
 TINY = """
 [sweep]
@@ -47,7 +49,7 @@ def test_bad_sweep_files_are_rejected_by_key(text, match):
 def test_expansion_and_grouping():
     spec = sw.parse(TINY)
     assert len(spec.configs) == 6          # 2 x 2 + 2
-    units = sw._chunks(spec)
+    units = sw.units(spec)
     assert len({u[3] for u in units}) == 2  # paper and egreedy: two compiled programs
     assert sum(len(u[2]) for u in units) == 6 * 6
 
@@ -75,15 +77,15 @@ def test_kill_and_resume_gives_identical_results(tmp_path):
     _run_cli(a)                                   # uninterrupted
     _run_cli(b, wait_for_chunk=True)              # SIGKILL after the first chunk
     done = sorted(p.name for p in (b / "out" / "chunks").glob("g*.csv"))
-    assert 1 <= len(done) < len(sw._chunks(sw.parse(TINY)))
+    assert 1 <= len(done) < len(sw.units(sw.parse(TINY)))
     assert not (b / "out" / "results.csv").exists()
     _run_cli(b)                                   # resume
     assert (a / "out" / "results.csv").read_text() == (b / "out" / "results.csv").read_text()
     assert (a / "out" / "summary.csv").read_text() == (b / "out" / "summary.csv").read_text()
-    table = sw.read_results(b / "out")
+    table = results.read_results(b / "out")
     assert set(table) >= {"config_id", "selection", "env.camera", "nu", "seed", "block",
-                          "payoff", "success"}
-    assert len(table["seed"]) == 6 * 6 * 3       # 2 blocks + the greedy test per learner
+                          "payoff", "success", "test_both"}
+    assert len(table["seed"]) == 6 * 6 * 2       # 2 blocks per learner
     leftovers = [p for p in (b / "out").rglob(".*") if p.is_file()]
     assert not leftovers, leftovers
 
@@ -92,7 +94,7 @@ def test_other_sweep_into_same_folder_is_refused(tmp_path):
     spec = sw.parse(TINY)
     (tmp_path / "sweep.toml").write_text("[sweep]\nseeds = 1\n")
     with pytest.raises(sw.SweepError, match="different sweep"):
-        sw.run_sweep(spec, tmp_path)
+        sw.run(spec, tmp_path)
 
 
 def test_shipped_sweep_files_parse():
@@ -106,12 +108,12 @@ def test_shipped_sweep_files_parse():
 
 def test_corrupted_chunk_is_reported_not_reused(tmp_path):
     spec = sw.parse(TINY.replace("seeds = 6", "seeds = 2"))
-    sw.run_sweep(spec, tmp_path)
+    sw.run(spec, tmp_path)
     chunk = sorted((tmp_path / "chunks").glob("g*.csv"))[0]
     lines = chunk.read_text().splitlines()
     chunk.write_text("\n".join(lines[:-2]) + "\n")          # lose two rows
-    with pytest.raises(sw.SweepError, match="is corrupt"):
-        sw.run_sweep(spec, tmp_path)
+    with pytest.raises(results.ResultsError, match="is corrupt"):
+        sw.run(spec, tmp_path)
 
 
 def test_random_axes():
@@ -135,3 +137,72 @@ gamma = {low = 0.5, high = 0.99}
         sw.parse("[[random]]\nnu = {low = 1.0, high = 2.0}\n")
     with pytest.raises(sw.SweepError, match="params.alpha = "):
         sw.parse("[[random]]\nn = 3\nalpha = {low = 0.5, high = 3.0}\n")
+
+
+def test_parquet_tables_match_the_csv(tmp_path):
+    pytest.importorskip("pyarrow")
+    spec = sw.parse(TINY.replace("seeds = 6", "seeds = 3"))
+    sw.run(spec, tmp_path)
+    for name in ("results", "learners"):
+        pq = results.read_results(tmp_path, name)
+        (tmp_path / f"{name}.parquet").rename(tmp_path / f"{name}.parquet.off")
+        csv = results.read_results(tmp_path, name)
+        assert set(pq) == set(csv)
+        for col in ("config_id", "seed", "test_both", "block" if name == "results" else "seed"):
+            np.testing.assert_array_equal(pq[col].astype(np.int64), csv[col])
+        key = "payoff" if name == "results" else "final_payoff"
+        np.testing.assert_allclose(pq[key], csv[key], rtol=1e-6)
+        np.testing.assert_array_equal(pq["nu"].astype(float), csv["nu"])
+    pytest.importorskip("matplotlib")
+    from fqjax.sweep_plots import plot
+    names = {p.name for p in plot(tmp_path)}          # TINY has a 2-D grid
+    assert names == {"curves.png", "heatmap_selection_env.camera.png",
+                     "final_distribution.png"}
+
+
+def _cli_sweep(folder, toml, env=None, extra=()):
+    (folder / "s.toml").write_text(toml)
+    return subprocess.Popen([sys.executable, "-m", "fqjax.cli", "sweep", str(folder / "s.toml"),
+                             "--out", str(folder / "out"), *extra], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+SMALL = TINY.replace("seeds = 6", "seeds = 5").split("[[grid]]\nnu")[0]
+
+
+def test_sweep_tables_identical_on_1_and_4_devices_and_2_processes(tmp_path):
+    tables = {}
+    for name, count in (("one", 1), ("four", 4)):
+        d = tmp_path / name
+        d.mkdir()
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={count}"}
+        p = _cli_sweep(d, SMALL, env)
+        assert p.wait(300) == 0, p.stdout.read()
+        tables[name] = (d / "out" / "results.csv").read_text()
+    assert json.loads((tmp_path / "four" / "out" / "manifest.json").read_text())["devices"] == 4
+    # Two processes on this host under jax.distributed, one device each.
+    d = tmp_path / "dist"
+    d.mkdir()
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+    port = 20000 + os.getpid() % 20000
+    procs = [_cli_sweep(d, SMALL, env, ["--coordinator", f"localhost:{port}",
+                                        "--num-processes", "2", "--process-id", str(i)])
+             for i in range(2)]
+    for p in procs:
+        assert p.wait(300) == 0, p.stdout.read()
+    assert (d / "out" / "results.csv").read_text() == tables["one"] == tables["four"]
+    assert json.loads((d / "out" / "manifest.json").read_text())["processes"] == 2
+
+
+def test_process_split_covers_every_chunk_once(tmp_path):
+    spec = sw.parse(SMALL)
+    assert sw.run(spec, tmp_path, process=(1, 3)) is None       # others still to run
+    mine = {p.name for p in (tmp_path / "chunks").glob("g*.csv")}
+    n = len(sw.units(spec))
+    assert mine == {results.chunk_path(tmp_path, g, c).name
+                    for k, (g, c, _, _) in enumerate(sw.units(spec)) if k % 3 == 1}
+    assert sw.run(spec, tmp_path, process=(0, 3)) is None
+    assert sw.run(spec, tmp_path, process=(2, 3)) is not None   # the last one merges
+    assert len(list((tmp_path / "chunks").glob("g*.csv"))) == n
+    with pytest.raises(sw.SweepError, match="process index 3"):
+        sw.run(spec, tmp_path, process=(3, 3))

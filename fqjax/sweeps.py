@@ -186,17 +186,22 @@ def load(path) -> Sweep:
     return parse(text, str(path))
 
 
-def _chunks(sweep: Sweep):
+def units(sweep: Sweep):
     """Work units: (group index, chunk index, [(config_id, seed)], Config)."""
     groups = {}
     for cid, point, config, params in sweep.configs:
         groups.setdefault(config, []).append(cid)
-    units = []
+    out = []
     for g, (config, cids) in enumerate(groups.items()):
         learners = [(cid, s) for cid in cids for s in range(sweep.seeds)]
         for c in range(math.ceil(len(learners) / sweep.chunk)):
-            units.append((g, c, learners[c * sweep.chunk:(c + 1) * sweep.chunk], config))
-    return units
+            out.append((g, c, learners[c * sweep.chunk:(c + 1) * sweep.chunk], config))
+    return out
+
+
+def axes(sweep: Sweep):
+    """The swept keys, sorted: one results column each."""
+    return sorted({k for _, point, _, _ in sweep.configs for k in point})
 
 
 def _stack_params(sweep: Sweep, learners):
@@ -206,11 +211,28 @@ def _stack_params(sweep: Sweep, learners):
     return jax.tree.map(lambda *xs: np.asarray(xs), *leaves)
 
 
-def run_sweep(sweep: Sweep, out, progress=None):
-    """Runs (or resumes) ``sweep`` into folder ``out``; returns the results table path."""
+def _process():
+    """(index, count) of this process in a multi-host run (jax.distributed)."""
     import jax
+    return jax.process_index(), jax.process_count()
 
+
+def run(sweep: Sweep, out, progress=None, process=None):
+    """Runs (or resumes) ``sweep`` into folder ``out``; returns the results table path.
+
+    Finished chunks (files in ``out/chunks``) are checked and reused, never
+    recomputed. With several processes (``jax.distributed.initialize`` first, or
+    ``process=(index, count)``), process i runs the chunks n with n % count == i
+    into the shared folder; whichever process finds every chunk done merges the
+    tables (the merge is a pure function of the chunk files), the others return
+    None. ``progress(units_done, units, learners, live_steps)`` is called after
+    each chunk (``live_steps`` 0 for a reused chunk).
+    """
+    from fqjax import results
     from fqjax.trainer import test_fcs, train
+    index, count = _process() if process is None else process
+    if not 0 <= index < count:
+        raise SweepError(f"process index {index} is outside 0..{count - 1}")
     out = Path(out)
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     spec = out / "sweep.toml"
@@ -219,83 +241,45 @@ def run_sweep(sweep: Sweep, out, progress=None):
                          "use a new folder")
     if not spec.exists():
         io.write_text(spec, sweep.source)
+    if count == 1:      # temp files of a killed run (never those of a live process)
+        for stale in [*out.glob(".*.*"), *(out / "chunks").glob(".*.*")]:
+            if stale.is_file():
+                stale.unlink()
     started = time.time()
-    units = _chunks(sweep)
-    axes = sorted({k for _, point, _, _ in sweep.configs for k in point})
+    work = units(sweep)
+    cols = axes(sweep)
     points = {cid: point for cid, point, _, _ in sweep.configs}
-    header = ["config_id", *axes, "seed", "block", "payoff", "success"]
-    for n, (g, c, learners, config) in enumerate(units):
-        path = out / "chunks" / f"g{g:03d}_c{c:05d}.csv"
+    for n, (g, c, learners, config) in enumerate(work):
+        if n % count != index:
+            continue
+        path = results.chunk_path(out, g, c)
+        steps = 0
         if not path.exists():
             r = train(sweep.seed, config, _stack_params(sweep, learners), len(learners),
                       learner_ids=[s for _, s in learners])
             _, suc = test_fcs(r)
-            pay_b, suc_b = r.block_mean("payoff"), r.block_mean("success")
-            rows = []
-            for i, (cid, s) in enumerate(learners):
-                for b in range(config.blocks):
-                    rows.append([cid, *(points[cid].get(a, "") for a in axes), s, b + 1,
-                                 float(pay_b[i, b]), float(suc_b[i, b])])
-                rows.append([cid, *(points[cid].get(a, "") for a in axes), s, "test_both", "",
-                             int(suc[i].all())])
-            io.write_csv(path, header, rows)
+            results.write_chunk(path, cols, points, learners, r.block_mean("payoff"),
+                                r.block_mean("success"), suc.all(axis=1))
+            steps = int(r.steps.sum())
         if progress is not None:
-            progress(n + 1, len(units), len(learners))
-    # Merge: the final table is a pure function of the chunk files.
-    lines = [header]
-    for g, c, learners, config in units:
-        body = (out / "chunks" / f"g{g:03d}_c{c:05d}.csv").read_text().splitlines()
-        expected = 1 + len(learners) * (config.blocks + 1)
-        if (len(body) != expected or body[0] != ",".join(header)
-                or any(line.count(",") != len(header) - 1 for line in body)):
-            raise SweepError(f"{out}/chunks/g{g:03d}_c{c:05d}.csv is corrupt (expected "
-                             f"{expected} lines of {len(header)} fields); delete it and rerun")
-        lines += [line.split(",") for line in body[1:]]
-    io.write_text(out / "results.csv", "\n".join(",".join(x) for x in lines) + "\n")
-    _summary(out, lines, axes)
+            progress(n + 1, len(work), len(learners), steps)
+    missing = [results.chunk_path(out, g, c) for g, c, _, _ in work
+               if not results.chunk_path(out, g, c).exists()]
+    if missing:
+        return None          # other processes still run those chunks
+    import jax
     import jaxlib
-    io.write_json(out / "manifest.json", {
+    manifest = {
         "sweep": sweep.name, "configs": len(sweep.configs), "seeds": sweep.seeds,
-        "chunks": len(units), "fqjax": __import__("fqjax").__version__,
+        "chunks": len(work), "chunk": sweep.chunk, "fqjax": __import__("fqjax").__version__,
         "jax": jax.__version__, "jaxlib": jaxlib.__version__,
-        "device_kind": jax.local_devices()[0].device_kind, "devices": len(jax.local_devices()),
-        "started": started, "finished": time.time()})
-    return out / "results.csv"
+        "device_kind": jax.local_devices()[0].device_kind,
+        "devices": len(jax.local_devices()), "processes": count,
+        "started": started}
+    return results.merge(out, sweep, work, cols, manifest)
 
 
-def _summary(out, lines, axes):
-    from scipy.stats import trim_mean
-
-    from fqjax.stats import bootstrap_mean_ci, wilson_ci
-    header, rows = lines[0], lines[1:]
-    col = {name: i for i, name in enumerate(header)}
-    last_block = max(int(r[col["block"]]) for r in rows if r[col["block"]] != "test_both")
-    by = {}
-    for r in rows:
-        cid = int(r[col["config_id"]])
-        entry = by.setdefault(cid, {"values": [r[col[a]] for a in axes], "final": [], "test": []})
-        if r[col["block"]] == "test_both":
-            entry["test"].append(int(r[col["success"]]))
-        elif int(r[col["block"]]) == last_block:
-            entry["final"].append(float(r[col["payoff"]]))
-    out_rows = []
-    for cid in sorted(by):
-        e = by[cid]
-        x = np.asarray(e["final"])
-        mean, lo, hi = bootstrap_mean_ci(x)
-        iqm = float(trim_mean(x, 0.25))   # interquartile mean
-        rate, rlo, rhi = wilson_ci(sum(e["test"]), len(e["test"]))
-        out_rows.append([cid, *e["values"], len(x), float(mean), float(lo), float(hi), iqm,
-                         rate, rlo, rhi])
-    io.write_csv(out / "summary.csv",
-                 ["config_id", *axes, "learners", "final_payoff", "final_payoff_lo",
-                  "final_payoff_hi", "final_payoff_iqm", "p_success_both", "p_lo", "p_hi"],
-                 out_rows)
-
-
-def read_results(out):
-    """The tidy results table of a sweep folder as a dict of NumPy columns."""
-    lines = Path(out, "results.csv").read_text().splitlines()
-    header = lines[0].split(",")
-    cols = list(zip(*(line.split(",") for line in lines[1:])))
-    return {h: np.asarray(c) for h, c in zip(header, cols)}
+def sweep(file, out, progress=None):
+    """Runs (or resumes) a sweep file (a path, or a parsed :class:`Sweep`) into
+    ``out``; returns the path of ``out/results.csv``. See :func:`run`."""
+    return run(file if isinstance(file, Sweep) else load(file), out, progress)
