@@ -217,6 +217,9 @@ def save(path, d: dict):
     from_dict(d)
     directory = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".fcs.", dir=directory)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)    # mkstemp makes 0600; an FCS file is for sharing
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(d, f, indent=1)

@@ -145,23 +145,32 @@ def _distribution(out, plt, learners, labels, fmt):
     cids = sorted(labels)
     data = [learners["final_payoff"][learners["config_id"] == c].astype(float) for c in cids]
     rates = [float(learners["test_both"][learners["config_id"] == c].mean()) for c in cids]
-    fig, ax = plt.subplots(figsize=(max(6, 0.7 * len(cids) + 2), 4.5))
-    pos = np.arange(1, len(cids) + 1)
-    if max(len(d) for d in data) >= 50 and len(cids) <= 16:
-        parts = ax.violinplot(data, pos, showmedians=True, widths=0.8)
-        for body in parts["bodies"]:
-            body.set_alpha(0.5)
+    if len(cids) <= 3:        # a seed study: histograms say more than violins
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for c, d, r in zip(cids, data, rates):
+            ax.hist(d, bins=50, range=(0, 1), histtype="step", lw=1.5, density=True,
+                    label=f"{labels[c]} ({len(d):,} learners; both poses {100 * r:.1f}%)")
+        ax.set(xlabel="final-block payoff per learner", ylabel="density", xlim=(0, 1))
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{out.name}: final performance", fontsize=10)
     else:
-        ax.boxplot(data, positions=pos, widths=0.6)
-    for p, r in zip(pos, rates):
-        ax.text(p, 1.02, f"{100 * r:.1f}%", ha="center", fontsize=7)
-    ax.set_xticks(pos)
-    ax.set_xticklabels([labels[c] for c in cids], rotation=30 if len(cids) > 2 else 0,
-                       ha="right" if len(cids) > 2 else "center", fontsize=8)
-    ax.set(ylabel="final-block payoff per learner", ylim=(0, 1.08))
-    ax.grid(alpha=0.3, axis="y")
-    ax.set_title(f"{out.name}: final performance (numbers: behind the ball from both poses)",
-                 fontsize=10)
+        fig, ax = plt.subplots(figsize=(max(6, 0.7 * len(cids) + 2), 4.5))
+        pos = np.arange(1, len(cids) + 1)
+        if max(len(d) for d in data) >= 50 and len(cids) <= 16:
+            parts = ax.violinplot(data, pos, showmedians=True, widths=0.8)
+            for body in parts["bodies"]:
+                body.set_alpha(0.5)
+        else:
+            ax.boxplot(data, positions=pos, widths=0.6)
+        for p, r in zip(pos, rates):
+            ax.text(p, 1.02, f"{100 * r:.1f}%", ha="center", fontsize=7)
+        ax.set_xticks(pos)
+        ax.set_xticklabels([labels[c] for c in cids], rotation=30, ha="right", fontsize=8)
+        ax.set(ylabel="final-block payoff per learner", ylim=(0, 1.08))
+        ax.grid(alpha=0.3, axis="y")
+        ax.set_title(f"{out.name}: final performance (numbers: behind the ball from both "
+                     "poses)", fontsize=10)
     path = out / "plots" / f"final_distribution.{fmt}"
     _save(fig, path, fmt)
     plt.close(fig)

@@ -74,7 +74,15 @@ def _apply(config_kw, params, key, value, where):
             raise SweepError(f"{where}: centers cannot be a grid axis; set them in [config]")
         if key in MODES and not isinstance(value, str):
             raise SweepError(f"{where}: {key} must be a string, got {value!r}")
-        config_kw[key] = tuple(tuple(r) for r in value) if key == "centers" else value
+        if key == "centers":
+            if not (isinstance(value, list) and value and all(
+                    isinstance(r, list) and r and all(isinstance(x, (int, float))
+                                                      and not isinstance(x, bool) for x in r)
+                    for r in value)):
+                raise SweepError(f"{where}: centers must be a list of lists of numbers, "
+                                 f"got {value!r}")
+            value = tuple(tuple(float(x) for x in r) for r in value)
+        config_kw[key] = value
         return params
     if key.startswith("env.") and key[4:] in env:
         if isinstance(value, (list, dict, str)):
@@ -106,8 +114,10 @@ def parse(text: str, source: str = "<string>") -> Sweep:
             raise SweepError(f"{source}: [sweep] {k} must be {_SWEEP_KEYS[k].__name__}, got {v!r}")
     seeds, chunk = head.get("seeds", 1000), head.get("chunk", 2048)
     for k, v in (("seeds", seeds), ("chunk", chunk)):
-        if v < 1:
-            raise SweepError(f"{source}: [sweep] {k} must be >= 1, got {v}")
+        if not 1 <= v < 2 ** 31:
+            raise SweepError(f"{source}: [sweep] {k} must be in [1, 2^31), got {v}")
+    if not 0 <= head.get("seed", 0) < 2 ** 32:
+        raise SweepError(f"{source}: [sweep] seed must be in [0, 2^32), got {head['seed']}")
     base_kw, base_params = {}, default_params()
     for k, v in doc.get("config", {}).items():
         base_params = _apply(base_kw, base_params, k, v, f"{source}: [config]")

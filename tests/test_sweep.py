@@ -31,7 +31,8 @@ nu = [1.0, 50.0]
 @pytest.mark.parametrize("text, match", [
     ("[sweep]\nseedz = 3\n", r"\[sweep\] unknown key 'seedz'"),
     ("[sweep]\nseeds = 'many'\n", r"\[sweep\] seeds must be int"),
-    ("[sweep]\nseeds = 0\n", r"seeds must be >= 1"),
+    ("[sweep]\nseeds = 0\n", r"seeds must be in \[1, 2\^31\), got 0"),
+    ("[sweep]\nseed = -1\n", r"seed must be in \[0, 2\^32\), got -1"),
     ("[params]\nalpah = 0.1\n", r"unknown key 'alpah'"),
     ("[params]\nalpha = 'x'\n", r"alpha must be a number"),
     ("[params]\nselection = 'xcs'\n", r"is a Config field"),
