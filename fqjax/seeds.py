@@ -62,7 +62,7 @@ def study_toml(learners: int, seed: int = 0, chunk: int = 2048, set=None, vs=Non
     ``vs`` (a dict) names the second configuration by what differs."""
     set_kw, vs_kw = dict(set or {}), dict(vs or {})
     cfg_fields = {f.name for f in dataclasses.fields(Config)}
-    lines = ["# a seed study (fqjax seeds)", "[sweep]", f'name = "seeds"',
+    lines = ["# a seed study (fqjax seeds)", "[sweep]", 'name = "seeds"',
              f"seeds = {learners}", f"seed = {seed}", f"chunk = {chunk}"]
     config = {k: v for k, v in set_kw.items() if k in cfg_fields}
     params = {k: v for k, v in set_kw.items() if k not in cfg_fields and not k.startswith("env.")}

@@ -107,7 +107,7 @@ def _match(summary, axes, point):
 def _heatmaps(out, plt, summary, axes, fmt):
     written = []
     two_d = [g for g in _grids(out) if len(g) == 2 and all(len(v) >= 2 for v in g.values())]
-    for n, grid in enumerate(two_d):
+    for grid in two_d:
         (ka, va), (kb, vb) = grid.items()
         pay = np.full((len(va), len(vb)), np.nan)
         suc = np.full_like(pay, np.nan)

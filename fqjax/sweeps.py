@@ -199,7 +199,7 @@ def load(path) -> Sweep:
 def units(sweep: Sweep):
     """Work units: (group index, chunk index, [(config_id, seed)], Config)."""
     groups = {}
-    for cid, point, config, params in sweep.configs:
+    for cid, _, config, _ in sweep.configs:
         groups.setdefault(config, []).append(cid)
     out = []
     for g, (config, cids) in enumerate(groups.items()):

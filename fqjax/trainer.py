@@ -26,9 +26,17 @@ import numpy as np
 
 from envs.chase_ball import ChaseBall, EnvParams
 from fqjax.config import Config, Params, default_params, validate_params
-from fqjax.learner import (TAG_TEST, TAG_TRIAL, LearnerState, draw_trial, init,
-                           step_uniforms, trial, trial_keys)
 from fqjax.greedy import play
+from fqjax.learner import (
+    TAG_TEST,
+    TAG_TRIAL,
+    LearnerState,
+    draw_trial,
+    init,
+    step_uniforms,
+    trial,
+    trial_keys,
+)
 
 
 class BlockOutput(NamedTuple):

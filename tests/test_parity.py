@@ -3,10 +3,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from fqjax import reference as ref
 
 import fqjax
 from envs import ChaseBall
+from fqjax import reference as ref
 from fqjax.learner import init, run_trial
 
 CONFIGS = {
