@@ -34,6 +34,8 @@ Termination the true distance d < d_near (20 cm) ends the trial (terminal). The
             trial is a *success* ("behind the ball") if then |theta_b| < 20 deg
             and |wrap(theta_g - theta_b)| < 25 deg. The time limit
             (``max_steps`` = 100 steps) is a truncation, not a termination.
+            A terminal state is absorbing: stepping it again leaves the pose,
+            t, terminal and success as they were, with reward 0.
 Payoff      normalised trial payoff in [0, 1]: success -> 1 - 0.5 t / max_steps;
             failure -> 0.5 clip(1 - D_end / D_0, 0, 1), D the distance to p*.
 Start       the paper's two test poses (x cm, y cm, heading): A = (50, 110, -30 deg)
@@ -185,6 +187,10 @@ def step_velocity(state: EnvState, v, w, params: EnvParams, noise):
     (EnvState, obs f32[3], reward f32[], terminal bool[]).
     """
     x, y, h = state.pose[0], state.pose[1], state.pose[2]
+    # A terminal state is absorbing: the robot stands still (x + 0 = x exactly, so
+    # the pose, terminal and success stay as they were), t stops, the reward is 0.
+    v = jnp.where(state.terminal, 0.0, v)
+    w = jnp.where(state.terminal, 0.0, w)
     moving = ((v != 0.0) | (w != 0.0)).astype(jnp.float32)
     speed = v * (1.0 + params.motion_noise * noise[0])
     dh = w * params.dt + moving * params.heading_noise * noise[1]
@@ -211,8 +217,10 @@ def step_velocity(state: EnvState, v, w, params: EnvParams, noise):
     potential = _potential(rel, dstar)
     reward = potential - state.potential
     reward = reward + params.success_bonus * success.astype(jnp.float32)
+    reward = jnp.where(state.terminal, 0.0, reward)
     new = EnvState(pose=pose, memory=memory, unseen=unseen.astype(jnp.int32),
-                   t=state.t + 1, d0=state.d0, potential=potential,
+                   t=state.t + (~state.terminal).astype(jnp.int32), d0=state.d0,
+                   potential=potential,
                    terminal=terminal, success=success)
     return new, obs, reward, terminal
 
@@ -317,6 +325,9 @@ class ChaseBall(brax_base.Env):
 
     # The functional core, as methods, so a trainer can take any env with this
     # interface. Numbers come from the ``params`` argument, not ``self.params``.
+    #: Terminal states are absorbing (``step_*`` leaves pose, t, terminal and
+    #: success unchanged), so the trainer need not freeze the env state itself.
+    absorbing = True
     noise_size = NOISE_SIZE
     reset_noise_size = RESET_NOISE_SIZE
 

@@ -125,13 +125,18 @@ def _act(phi, winners, onehot, env, env_state, env_params, noise, config: Config
 
 
 def _learn(tables: _Tables, mask, expand, phi_t, q_t, q_tp1, r_t, terminal,
-           credit, params, config: Config) -> _Tables:
-    """One fuzzy SARSA(lambda) + accuracy update, for columns or full tables."""
+           credit, live, params, config: Config) -> _Tables:
+    """One fuzzy SARSA(lambda) + accuracy update, for columns or full tables.
+
+    A learner whose trial has ended (``live`` false) keeps q, Delta q and f
+    exactly; its traces are left to change (they are cleared at the next trial
+    and never read again in this one)."""
     dq_total = sarsa.td_step(r_t, q_t, q_tp1, terminal, params.alpha, params.gamma)  # Eq. (12)
     credit_b = expand(credit) & mask
     phi_b = expand(phi_t)
     e = sarsa.replace_traces(tables.e, phi_b, credit_b, params.gamma, params.lambda_)  # Eq. (6)
-    q = sarsa.update_q(tables.q, e, dq_total, params.beta, params.q_max)  # Eq. (7)
+    q = jnp.where(live, sarsa.update_q(tables.q, e, dq_total, params.beta, params.q_max),
+                  tables.q)  # Eq. (7)
     share = sarsa.gradient_share(dq_total, phi_b)  # Eq. (5)
     x = share if config.accuracy == "signed" else jnp.abs(share)
     kappa = acc.accuracy(x, params, "power" if config.accuracy == "power" else "exp")  # Eq. (9)
@@ -154,6 +159,7 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
     """
     n_act = state.q.shape[1]
     per_step = config.ga_period == "step"
+    absorbing = getattr(env, "absorbing", False)
     winners = ga.select_winners(rand.u_ga, state.q, state.fitness, params, config)
     onehot = fcs.one_hot(winners, n_act)
     env_state, obs = env.reset_to(pose, params.env, rand.reset_noise)
@@ -195,15 +201,22 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
             q_next = jnp.maximum(qmax_other, q_w) if config.target == "q" else q_w
         q_t = fcs.q_value(c.phi, q_w)  # Eq. (3)
         q_tp1 = fcs.q_value(phi_tp1, q_next)
-        active = c.phi > params.phi_min
+        # Once a learner's trial has ended it is frozen: the tables by masking the
+        # update, the winners by `where`, the environment by its absorbing
+        # terminal state (or by `where` for an env without one). A `where` over
+        # the whole carry cost 15% of a step.
+        live = ~c.done
+        active = (c.phi > params.phi_min) & live
         credit = active & (w_t == a_t) if config.credit == "action_set" else active
         tables = _learn(c.tables, mask, expand, c.phi, q_t, q_tp1, r_t, terminal,
-                        credit, params, config)
-        new = _Carry(tables=tables, winners=w_tp1, onehot=onehot_tp1, phi=phi_tp1,
-                     env_state=env_state, fired=c.fired + active.astype(jnp.int32),
-                     done=terminal)
-        frozen = jax.tree.map(lambda old, nw: jnp.where(c.done, old, nw), c, new)
-        return frozen, None
+                        credit, live, params, config)
+        keep = lambda old, nw: jnp.where(c.done, old, nw)  # noqa: E731
+        new = _Carry(tables=tables, winners=keep(c.winners, w_tp1) if per_step else None,
+                     onehot=keep(c.onehot, onehot_tp1) if per_step else None, phi=phi_tp1,
+                     env_state=env_state if absorbing
+                     else jax.tree.map(keep, c.env_state, env_state),
+                     fired=c.fired + active.astype(jnp.int32), done=c.done | terminal)
+        return new, None
 
     carry = _Carry(tables=tables, winners=winners if per_step else None,
                    onehot=onehot if per_step else None, phi=phi0,
