@@ -145,6 +145,23 @@ def protocol_row(n, config, params):
             "padded_steps_per_s": n * config.num_trials * 100 / sec}
 
 
+def train_row(n, config, params, repeats):
+    """``fqjax.train`` as a user calls it for ``n`` learners (chunks of
+    ``CHUNK_PER_DEVICE`` per device, state set-up and results to the host
+    included): one block, median of ``repeats`` after a warm-up."""
+    from fqjax.trainer import CHUNK_PER_DEVICE, train
+    cfg = config.replace(blocks=1)
+    box = {}
+
+    def run():
+        box["r"] = train(0, cfg, params, n)
+    sec = _median_time(run, repeats)
+    live = int(box["r"].steps.sum())
+    chunk = CHUNK_PER_DEVICE * len(jax.local_devices())
+    return {"learners": n, "chunks": -(-n // chunk), "chunk": chunk, "block_s": sec,
+            "live_steps_per_s": live / sec}
+
+
 def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
               protocol_learners=10000):
     config, env = Config(), ChaseBall()
@@ -164,6 +181,13 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
         log(f"{r['learners']:>9} {r['devices']:>7} {r['compile_s']:>9.2f} {r['block_s']:>8.3f} "
             f"{r['live_steps_per_s'] / 1e6:>9.3f} {r['padded_steps_per_s'] / 1e6:>10.3f} "
             f"{r['state_bytes_per_learner']:>9.0f} {r['program_temp_bytes_per_learner']:>9.0f}")
+    users = []
+    log("\nfqjax.train as called (one block, chunked; set-up and copies to the host included):")
+    for n in [n for n in sizes if n >= 1024]:
+        u = train_row(n, config, params, repeats)
+        users.append(u)
+        log(f"{u['learners']:>9} learners  {u['chunks']:>3} chunk(s) of {u['chunk']}  "
+            f"{u['block_s']:.3f} s  {u['live_steps_per_s'] / 1e6:.3f} M live learner-steps/s")
     ref = numpy_reference_row(config, params)
     log(f"\nNumPy single-learner reference: {ref['live_steps_per_s']:,.0f} learner-steps/s")
     best = max(rows, key=lambda r: r["live_steps_per_s"])
@@ -188,7 +212,7 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
         log(f"full paper protocol ({proto['trials']} trials), {protocol_learners} learners, "
             f"fqjax.train end to end: {proto['wall_s']:.1f} s "
             f"({proto['live_steps_per_s'] / 1e6:.2f} M live learner-steps/s)")
-    result = {"machine": facts, "trainer": rows, "numpy_reference": ref, "env_only": env_r,
+    result = {"machine": facts, "trainer": rows, "train": users, "numpy_reference": ref, "env_only": env_r,
               "trials_growth": growth, "protocol": proto, "units": __doc__}
     if out:
         from fqjax.io import write_json

@@ -117,7 +117,7 @@ def _heatmaps(out, plt, summary, axes, fmt):
                 if row is not None:
                     pay[i, j] = summary["final_payoff"][row]
                     suc[i, j] = summary["p_success_both"][row]
-        fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+        fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
         for ax, z, title in ((axs[0], pay, "final-block payoff (mean)"),
                              (axs[1], suc, "P(behind the ball from both poses)")):
             im = ax.imshow(z, origin="lower", cmap="viridis", vmin=0,

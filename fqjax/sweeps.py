@@ -238,8 +238,10 @@ def run(sweep: Sweep, out, progress=None, process=None):
     None. ``progress(units_done, units, learners, live_steps)`` is called after
     each chunk (``live_steps`` 0 for a reused chunk).
     """
+    import jax
+
     from fqjax import results
-    from fqjax.trainer import test_fcs, train
+    from fqjax.trainer import CHUNK_PER_DEVICE, test_fcs, train
     index, count = _process() if process is None else process
     if not 0 <= index < count:
         raise SweepError(f"process index {index} is outside 0..{count - 1}")
@@ -257,6 +259,7 @@ def run(sweep: Sweep, out, progress=None, process=None):
                 stale.unlink()
     started = time.time()
     work = units(sweep)
+    trainer_chunk = min(sweep.chunk, CHUNK_PER_DEVICE * len(jax.local_devices()))
     cols = axes(sweep)
     points = {cid: point for cid, point, _, _ in sweep.configs}
     for n, (g, c, learners, config) in enumerate(work):
@@ -265,8 +268,10 @@ def run(sweep: Sweep, out, progress=None, process=None):
         path = results.chunk_path(out, g, c)
         steps = 0
         if not path.exists():
+            # Every chunk padded to one shape: one compiled program per group.
             r = train(sweep.seed, config, _stack_params(sweep, learners), len(learners),
-                      learner_ids=[s for _, s in learners])
+                      learner_ids=[s for _, s in learners], chunk_size=trainer_chunk,
+                      pad_to=trainer_chunk)
             _, suc = test_fcs(r)
             results.write_chunk(path, cols, points, learners, r.block_mean("payoff"),
                                 r.block_mean("success"), suc.all(axis=1))
@@ -277,7 +282,6 @@ def run(sweep: Sweep, out, progress=None, process=None):
                if not results.chunk_path(out, g, c).exists()]
     if missing:
         return None          # other processes still run those chunks
-    import jax
     import jaxlib
     manifest = {
         "sweep": sweep.name, "configs": len(sweep.configs), "seeds": sweep.seeds,

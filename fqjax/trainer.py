@@ -187,7 +187,7 @@ def _compiled_programs(config: Config, env):
 LANES = 16
 #: Default learners per device in one chunk (``fqjax bench``: throughput per
 #: learner falls once a chunk's state outgrows the caches).
-CHUNK_PER_DEVICE = 1024
+CHUNK_PER_DEVICE = 512
 
 
 def _mesh(devices):
@@ -246,7 +246,8 @@ def learner_keys(key, learner_ids):
 
 def train(key, config: Config | None = None, params: Params | None = None,
           num_learners: int = 1, env=None, *, learner_ids=None, devices=None,
-          chunk_size: int | None = None, callback: Callable[[int, BlockOutput], None] | None = None) -> Result:
+          chunk_size: int | None = None, pad_to: int | None = None,
+          callback: Callable[[int, BlockOutput], None] | None = None) -> Result:
     """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
 
     Args:
@@ -267,9 +268,12 @@ def train(key, config: Config | None = None, params: Params | None = None,
         than one device). N is padded to a multiple of 16 x the device count
         with extra learners whose results are dropped. Results do not depend on
         the device count or on N.
-      chunk_size: learners per chunk (default 1024 per device); chunks run one
+      chunk_size: learners per chunk (default 512 per device); chunks run one
         after the other through the same compiled program. Results do not
         depend on it.
+      pad_to: pad every chunk to at least this many learners, so that calls
+        with different ``num_learners`` share one compiled program (the sweep
+        runner's last, smaller chunk). Results do not depend on it.
       callback: called as ``callback(block, BlockOutput)`` (NumPy) after each block.
     """
     config = Config() if config is None else config
@@ -300,6 +304,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
         chunk_size = CHUNK_PER_DEVICE * len(devices)
     if not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
+    if pad_to is not None and (not isinstance(pad_to, (int, np.integer)) or pad_to < 1):
+        raise ValueError(f"pad_to must be a positive int, got {pad_to!r}")
     # Learners run in chunks of at most chunk_size (all chunks the same shape, so
     # one compiled program); each chunk's state stays on the devices.
     n_chunks = -(-num_learners // int(chunk_size))
@@ -310,7 +316,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
     for lo, hi in bounds:
         sl = jax.tree.map(lambda x: x[lo:hi], pb_host)
         runs.append(list(prepare(root, config, sl, ids[lo:hi], env, devices,
-                                 pad_to=per_chunk, pad_from=int(ids.max()) + 1)))
+                                 pad_to=max(per_chunk, pad_to or 0),
+                                 pad_from=int(ids.max()) + 1)))
     block_all = runs[0][3][1]
     outs = []
     for b in range(config.blocks):
