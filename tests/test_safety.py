@@ -78,3 +78,33 @@ def test_long_run_has_no_nan():
         assert 4096 * r.payoff.shape[1] * 100 >= 1e8
         for leaf in (r.state.q, r.state.dq, r.state.fitness, r.payoff):
             assert np.all(np.isfinite(leaf)), selection
+
+
+N_PROP = 16
+VALID = {   # field: (low, high) inside its valid range, extremes included
+    "alpha": (1e-7, 1.0), "beta": (1e-7, 1.0), "gamma": (0.0, 1.0), "lambda_": (0.0, 1.0),
+    "chi": (1e-7, 1.0), "eta": (1e-6, 1e6), "nu": (0.0, 1e6), "dq0": (0.0, 1e6),
+    "p_mut": (0.0, 1.0), "epsilon": (0.0, 1.0), "xcs_eps": (1e-6, 1e3), "f_init": (0.0, 1e6),
+    "phi_min": (0.0, 0.99), "q_max": (1e-3, 1e6),
+}
+
+
+@settings(max_examples=12, deadline=None)
+@given(data=st.data(), selection=st.sampled_from(["paper", "xcs", "egreedy"]))
+def test_random_valid_params_stay_finite(data, selection):
+    """16 learners, each with its own random valid params (all fields at once)."""
+    f32 = lambda x: float(np.float32(x))  # noqa: E731
+    draw = {k: np.asarray(data.draw(st.lists(st.floats(f32(lo), f32(hi), width=32),
+                                             min_size=N_PROP,
+                                             max_size=N_PROP), label=k), np.float32)
+            for k, (lo, hi) in VALID.items()}
+    frac = np.asarray(data.draw(st.lists(st.floats(-1, 1, width=32), min_size=N_PROP,
+                                         max_size=N_PROP), label="q_init"), np.float32)
+    draw["q_init"] = frac * draw["q_max"]
+    p = fqjax.default_params().replace(**draw)
+    p = p.replace(env=p.env.replace(sense_noise_angle=1.0, memory_noise_growth=5.0))
+    config = fqjax.Config(blocks=1, trials_per_block=2, selection=selection)
+    r = fqjax.train(0, config, p, num_learners=N_PROP)
+    for leaf in (r.state.q, r.state.dq, r.state.fitness, r.payoff):
+        assert np.all(np.isfinite(leaf))
+    assert np.all(np.abs(r.state.q) <= draw["q_max"][:, None, None] * (1 + 1e-6))
