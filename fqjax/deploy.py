@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -214,18 +212,7 @@ def to_dict(centers, membership, tnorm, plateau, config: dict, winners, q, dq, f
 
 def save(path, d: dict):
     """Writes an FCS file atomically (complete or absent), after checking it loads."""
+    from fqjax import io  # standard library only, like this module
     from_dict(d)
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".fcs.", dir=directory)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)    # mkstemp makes 0600; an FCS file is for sharing
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(d, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with io.atomic_open(path) as f:
+        json.dump(d, f, indent=1)
