@@ -12,28 +12,21 @@ import numpy as np
 
 def _parse_set(items, params):
     """Applies ``--set name=value`` (``env.name`` for environment numbers)."""
-    from fqjax.config import Params
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--set takes name=value, got {item!r}")
+    from fqjax.seeds import parse_assignments
+    for name, value in parse_assignments(items, "--set").items():
         target, field = (params.env, name[4:]) if name.startswith("env.") else (params, name)
         names = {f.name for f in dataclasses.fields(target)} - {"env"}
         if field not in names:
             raise ValueError(f"--set: unknown parameter {name!r}; known: "
                              f"{sorted(names)} (environment numbers as env.NAME)")
-        try:
-            number = {"true": True, "false": False}.get(value.lower()) \
-                if field == "camera" else float(value)
-        except ValueError:
-            number = None
-        if number is None:
-            raise ValueError(f"--set {name}: {value!r} is not a number")
+        if (field == "camera") != isinstance(value, bool) or isinstance(value, str):
+            raise ValueError(f"--set {name}: {value!r} is not a "
+                             f"{'bool' if field == 'camera' else 'number'}")
+        number = value if field == "camera" else float(value)
         if target is params.env:
             params = params.replace(env=params.env.replace(**{field: number}))
         else:
             params = params.replace(**{field: number})
-    assert isinstance(params, Params)
     return params
 
 
