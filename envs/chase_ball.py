@@ -66,6 +66,8 @@ import jax.numpy as jnp
 from brax.envs import base as brax_base
 from flax import struct
 
+from envs import trig
+
 COMMANDS = ("MOVE_FORWARD", "LEFT_FORWARD", "RIGHT_FORWARD", "LEFT_TURN", "RIGHT_TURN", "STOP")
 NUM_COMMANDS = len(COMMANDS)
 OBS_NAMES = ("distance", "ball_angle", "goal_angle")
@@ -142,8 +144,8 @@ def _true_relative(pose, params: EnvParams):
     bx, by = params.ball_x - x, params.ball_y - y
     gx, gy = params.goal_x - x, params.goal_y - y
     d = jnp.sqrt(bx * bx + by * by)
-    tb = wrap_angle(jnp.arctan2(by, bx) - h)
-    tg = wrap_angle(jnp.arctan2(gy, gx) - h)
+    tb = wrap_angle(trig.atan2(by, bx) - h)
+    tg = wrap_angle(trig.atan2(gy, gx) - h)
     ux, uy = params.goal_x - params.ball_x, params.goal_y - params.ball_y
     un = jnp.maximum(jnp.sqrt(ux * ux + uy * uy), 1e-6)
     px = params.ball_x - params.behind_offset * ux / un
@@ -195,8 +197,9 @@ def step_velocity(state: EnvState, v, w, params: EnvParams, noise):
     speed = v * (1.0 + params.motion_noise * noise[0])
     dh = w * params.dt + moving * params.heading_noise * noise[1]
     hm = h + 0.5 * dh
-    x = jnp.clip(x + speed * params.dt * jnp.cos(hm), 0.0, params.field_width)
-    y = jnp.clip(y + speed * params.dt * jnp.sin(hm), 0.0, params.field_height)
+    sin_hm, cos_hm = trig.sincos(hm)
+    x = jnp.clip(x + speed * params.dt * cos_hm, 0.0, params.field_width)
+    y = jnp.clip(y + speed * params.dt * sin_hm, 0.0, params.field_height)
     pose = jnp.stack([x, y, wrap_angle(h + dh)])
 
     rel, dstar = _true_relative(pose, params)

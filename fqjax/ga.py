@@ -7,9 +7,9 @@ uniforms so each operator is a pure, branch-free function.
 """
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
+from fqjax import rng
 from fqjax.config import Config
 
 
@@ -46,8 +46,9 @@ def xcs_weights(fitness, q, xcs_eps):
 
 
 def draw_uniforms(key, num_rules: int):
-    """The GA's random numbers for one learner: ``f32[3, rules]`` (wheel, flip, pick)."""
-    return jax.random.uniform(key, (3, num_rules), jnp.float32)
+    """The GA's random numbers: ``f32[3, rules, B...]`` (wheel, flip, pick) from raw
+    key data ``u32[2, B...]`` (``jax.random.uniform(key, (3, rules))`` per key)."""
+    return rng.uniform(key, (3, num_rules))
 
 
 def select_winners(u, q, fitness, params, config: Config):

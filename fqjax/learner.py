@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from fqjax import fcs, ga, sarsa
+from fqjax import fcs, ga, rng, sarsa
 from fqjax import fitness as acc
 from fqjax.config import Config
 from fqjax.fuzzy import firing_strengths
@@ -58,7 +58,7 @@ class TrialRandoms(NamedTuple):
 
     u_ga: jax.Array         # f32[3, rules]          GA uniforms at the trial start
     reset_noise: jax.Array  # f32[RESET_NOISE_SIZE]   sensing noise at reset
-    noise: jax.Array        # f32[max_steps, NOISE_SIZE] per-step noise
+    k_noise: jax.Array      # u32[2] key of the per-step noise (see step_noise)
     u_pose: jax.Array       # f32[3]                 uniforms for a random start pose
 
 
@@ -74,23 +74,39 @@ def init(key, params, config: Config) -> LearnerState:
 
 
 def trial_keys(key):
-    """(k_ga, k_reset, k_noise) of a trial key."""
-    return jax.random.split(key, 3)
+    """(k_ga, k_reset, k_noise) of a trial key: ``jax.random.split(key, 3)``."""
+    k_ga, k_reset, k_noise = rng.split(key, 3)
+    return k_ga, k_reset, k_noise
 
 
 def draw_trial(key, config: Config, env) -> TrialRandoms:
-    """Every random number a trial needs, for one learner."""
+    """Every random number a trial needs, from the learner's trial key.
+
+    ``key`` is raw key data ``u32[2]``, or ``u32[2, B...]`` for a batch (the
+    numbers then carry the same trailing batch axes). Drawn with
+    :mod:`fqjax.rng`: the bits of ``jax.random`` (``split``, ``uniform``,
+    ``normal``), in a form XLA fuses and vectorises over the batch.
+    """
     k_ga, k_reset, k_noise = trial_keys(key)
     return TrialRandoms(
         u_ga=ga.draw_uniforms(k_ga, config.num_rules),
-        reset_noise=jax.random.normal(k_reset, (env.reset_noise_size,), jnp.float32),
-        noise=jax.random.normal(k_noise, (env.max_steps, env.noise_size), jnp.float32),
-        u_pose=jax.random.uniform(jax.random.fold_in(key, TAG_POSE), (3,), jnp.float32))
+        reset_noise=rng.normal(k_reset, (env.reset_noise_size,)),
+        k_noise=k_noise,
+        u_pose=rng.uniform(rng.fold_in(key, TAG_POSE), (3,)))
+
+
+def step_noise(k_noise, t, env):
+    """Step t's noise ``f32[NOISE_SIZE, B...]``: row t of
+    ``jax.random.normal(k_noise, (env.max_steps, env.noise_size))``, drawn inside
+    the step. (A whole trial's noise drawn up front enters the step loop through a
+    dynamic slice, which keeps XLA:CPU from vectorising every loop it fuses into.)
+    """
+    return rng.normal(k_noise, (env.noise_size,), offset=t * env.noise_size)
 
 
 def step_uniforms(k_ga, t, config: Config):
     """GA uniforms of step t with ``ga_period="step"`` (winners for s_{t+1})."""
-    return ga.draw_uniforms(jax.random.fold_in(k_ga, t + 1), config.num_rules)
+    return ga.draw_uniforms(rng.fold_in(k_ga, t + 1), config.num_rules)
 
 
 class _Tables(NamedTuple):
@@ -177,13 +193,27 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
         # max over the non-winner actions, fixed during the trial (for target="q").
         qmax_other = jnp.max(jnp.where(onehot > 0, -jnp.inf, state.q), axis=1)
 
-    def body(carry: _Carry, xs):
-        t, noise_t = xs
+    def body(carry: _Carry, t):
         c = carry
         # Trial mode: the winners are fixed, so they stay out of the carry.
         w_t, onehot_t = (c.winners, c.onehot) if per_step else (winners, onehot)
-        a_t, (env_state, obs, r_t, terminal) = _act(
-            c.phi, w_t, onehot_t, env, c.env_state, params.env, noise_t, config)
+        live = ~c.done
+        # Once every learner of the batch has finished its trial, the remaining
+        # steps are skipped (each `cond` also bounds XLA's fusion: the step's
+        # geometry is computed once, not re-derived inside every consumer).
+        any_live = jnp.any(live)
+        noise_t = step_noise(rand.k_noise, t, env)  # outside: it enters the cond as a buffer
+
+        def act():
+            return _act(c.phi, w_t, onehot_t, env, c.env_state, params.env, noise_t, config)
+
+        def skip():
+            batch = c.done.shape
+            return (jnp.full(batch, -1, jnp.int32),
+                    (c.env_state, jnp.zeros((env.observation_size,) + batch, jnp.float32),
+                     jnp.zeros(batch, jnp.float32), c.done))
+
+        a_t, (env_state, obs, r_t, terminal) = jax.lax.cond(any_live, act, skip)
         phi_tp1 = firing_strengths(obs, config)
         if per_step:
             mask = onehot_t > 0
@@ -205,11 +235,11 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
         # update, the winners by `where`, the environment by its absorbing
         # terminal state (or by `where` for an env without one). A `where` over
         # the whole carry cost 15% of a step.
-        live = ~c.done
         active = (c.phi > params.phi_min) & live
         credit = active & (w_t == a_t) if config.credit == "action_set" else active
-        tables = _learn(c.tables, mask, expand, c.phi, q_t, q_tp1, r_t, terminal,
-                        credit, live, params, config)
+        tables = jax.lax.cond(
+            any_live, lambda: _learn(c.tables, mask, expand, c.phi, q_t, q_tp1, r_t, terminal,
+                                     credit, live, params, config), lambda: c.tables)
         keep = lambda old, nw: jnp.where(c.done, old, nw)  # noqa: E731
         new = _Carry(tables=tables, winners=keep(c.winners, w_tp1) if per_step else None,
                      onehot=keep(c.onehot, onehot_tp1) if per_step else None, phi=phi_tp1,
@@ -222,7 +252,7 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
                    onehot=onehot if per_step else None, phi=phi0,
                    env_state=env_state, fired=state.fired,
                    done=jnp.zeros(phi0.shape[1:], bool))
-    carry, _ = jax.lax.scan(body, carry, (jnp.arange(env.max_steps), rand.noise))
+    carry, _ = jax.lax.scan(body, carry, jnp.arange(env.max_steps))
     tb = carry.tables
     if per_step:
         q, dq, f = tb.q, tb.dq, tb.f

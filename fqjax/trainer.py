@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.chase_ball import ChaseBall, EnvParams
+from fqjax import rng
 from fqjax.config import Config, Params, default_params, validate_params
 from fqjax.greedy import play
 from fqjax.learner import (
@@ -133,18 +134,22 @@ def to_last(tree):
     return jax.tree.map(lambda x: jnp.moveaxis(x, 0, -1), tree)
 
 
-def _programs(config: Config, env):
-    """The jitted (init, block, test) programs for one (config, env).
+def _programs(config: Config, env, devices=None):
+    """The jitted (init, block, test) programs for one (config, env, devices).
 
     ``init`` and ``block`` take and return the learner state learner-last. The
     number of blocks and the best-FCS rule do not change the programs, so runs
-    that differ only in those share them.
+    that differ only in those share them. ``block`` runs as one program per
+    device (``shard_map`` over the learner axis): each device steps its own
+    learners with no communication, and skips the rest of a trial once all of
+    them have finished it.
     """
-    return _compiled_programs(config.replace(blocks=1, best="payoff"), env)
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    return _compiled_programs(config.replace(blocks=1, best="payoff"), env, devices)
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled_programs(config: Config, env):
+def _compiled_programs(config: Config, env, devices: tuple):
 
     def init_all(keys, params):
         return to_last(jax.vmap(lambda k, p: init(k, p, config))(keys, params))
@@ -154,10 +159,11 @@ def _compiled_programs(config: Config, env):
 
         def one_trial(state, j):
             t = block * config.trials_per_block + j
-            tkeys = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, TAG_TRIAL), t))(keys)
-            rand = to_last(jax.vmap(lambda k: draw_trial(k, config, env))(tkeys))
-            k_ga = jax.vmap(lambda k: trial_keys(k)[0])(tkeys)
-            ga_u = lambda s: to_last(jax.vmap(lambda k: step_uniforms(k, s, config))(k_ga))  # noqa: E731
+            # Learner-last keys u32[2, N]: the numbers come out learner-last.
+            tkeys = rng.fold_in(rng.fold_in(keys.T, TAG_TRIAL), t)
+            rand = draw_trial(tkeys, config, env)
+            k_ga = trial_keys(tkeys)[0]
+            ga_u = lambda s: step_uniforms(k_ga, s, config)  # noqa: E731
             pose = start_pose(rand.u_pose, t, params_last, config, env)
             state, out = trial(rand, ga_u, state, pose, params_last, config, env)
             return state, (out.payoff, out.success, out.steps, out.winners)
@@ -180,7 +186,16 @@ def _compiled_programs(config: Config, env):
 
         return jax.vmap(one)(keys, winners, params)
 
-    return (jax.jit(init_all), jax.jit(block_all, donate_argnums=(1,)), jax.jit(test_all))
+    from jax.sharding import PartitionSpec as P
+    first = P("learners")
+    last = lambda ndim: P(*([None] * (ndim - 1)), "learners")  # noqa: E731
+    state_spec = LearnerState(q=last(3), dq=last(3), fitness=last(3), winners=last(2),
+                              fired=last(2))
+    block = jax.shard_map(block_all, mesh=_mesh(devices),
+                          in_specs=(first, state_spec, P(), first),
+                          out_specs=(state_spec, BlockOutput(first, first, first, first)),
+                          check_vma=False)
+    return (jax.jit(init_all), jax.jit(block, donate_argnums=(1,)), jax.jit(test_all))
 
 
 #: Learners per device are padded to a multiple of this (16 f32 = one AVX-512 vector).
@@ -233,7 +248,7 @@ def prepare(root, config: Config, params_b: Params, ids, env, devices=None, pad_
                               + np.arange(pad, dtype=np.int32)])
     run_params = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad)]),
                               params_b)
-    programs = _programs(config, env)
+    programs = _programs(config, env, devices)
     keys = _shard_first(learner_keys(root, jnp.asarray(run_ids)), mesh)
     run_params = _shard_first(run_params, mesh)
     state = _shard_last(programs[0](keys, run_params), mesh)
