@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.chase_ball import ChaseBall, EnvParams
-from fqjax import rng
+from fqjax import ga, rng
 from fqjax.config import Config, Params, default_params, validate_params
 from fqjax.greedy import play
 from fqjax.learner import (
@@ -157,18 +157,28 @@ def _compiled_programs(config: Config, env, devices: tuple):
     def block_all(keys, state, block, params):
         params_last = to_last(params)
 
-        def one_trial(state, j):
+        # Learner-last keys u32[2, N]: the numbers come out learner-last.
+        keys_last = keys.T
+        js = jnp.arange(config.trials_per_block)
+        # The GA's uniforms of the block's trials, drawn before the trial loop so
+        # they enter it as a buffer (drawn inside, XLA fuses the hash into the
+        # roulette's reductions and recomputes it for every action).
+        t_all = block * config.trials_per_block + js[:, None]
+        k_all = rng.fold_in(rng.fold_in(keys_last, TAG_TRIAL)[:, None], t_all)  # u32[2, T, N]
+        u_ga = jnp.moveaxis(ga.draw_uniforms(trial_keys(k_all)[0], config.num_rules), 2, 0)
+
+        def one_trial(state, xs):
+            j, u_ga_j = xs
             t = block * config.trials_per_block + j
-            # Learner-last keys u32[2, N]: the numbers come out learner-last.
-            tkeys = rng.fold_in(rng.fold_in(keys.T, TAG_TRIAL), t)
-            rand = draw_trial(tkeys, config, env)
+            tkeys = rng.fold_in(rng.fold_in(keys_last, TAG_TRIAL), t)
+            rand = draw_trial(tkeys, config, env)._replace(u_ga=u_ga_j)
             k_ga = trial_keys(tkeys)[0]
             ga_u = lambda s: step_uniforms(k_ga, s, config)  # noqa: E731
             pose = start_pose(rand.u_pose, t, params_last, config, env)
             state, out = trial(rand, ga_u, state, pose, params_last, config, env)
             return state, (out.payoff, out.success, out.steps, out.winners)
 
-        state, outs = jax.lax.scan(one_trial, state, jnp.arange(config.trials_per_block))
+        state, outs = jax.lax.scan(one_trial, state, (js, u_ga))
         # outs: [trials, N] and [trials, rules, N] -> learner-first for the host.
         return state, BlockOutput(*(jnp.moveaxis(o, -1, 0) for o in outs))
 
