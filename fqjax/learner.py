@@ -43,7 +43,7 @@ class LearnerState:
     dq: jax.Array       # f32[rules, actions]  latest (or averaged) Delta q_m^k (Eq. 5)
     fitness: jax.Array  # f32[rules, actions]  accuracy fitness f_m^k (Eq. 10)
     winners: jax.Array  # i32[rules]           the FCS in use: w_m
-    fired: jax.Array    # i32[rules]           steps on which rule m was active
+    fired: jax.Array    # u16 or i32[rules]    steps on which rule m was active
 
 
 class TrialOutput(NamedTuple):
@@ -62,15 +62,25 @@ class TrialRandoms(NamedTuple):
     u_pose: jax.Array       # f32[3]                 uniforms for a random start pose
 
 
-def init(key, params, config: Config) -> LearnerState:
-    """A fresh learner: q = q_init, Delta q = 0, f = f_init, random winners."""
+def fired_dtype(total_steps: int):
+    """The smallest exact counter for ``fired``: u16 if no rule can fire more than
+    ``total_steps`` <= 65535 times (the paper protocol: 30000), else i32."""
+    return jnp.uint16 if total_steps <= jnp.iinfo(jnp.uint16).max else jnp.int32
+
+
+def init(key, params, config: Config, fired=jnp.int32) -> LearnerState:
+    """A fresh learner: q = q_init, Delta q = 0, f = f_init, random winners.
+
+    ``fired``: dtype of the fire counts (the trainer picks :func:`fired_dtype`
+    of its protocol: u16 for the paper protocol).
+    """
     shape = (config.num_rules, config.num_actions)
     q = jnp.full(shape, params.q_init, jnp.float32)
     winners = jax.random.randint(jax.random.fold_in(key, TAG_INIT), shape[:1], 0, shape[1])
     return LearnerState(q=q, dq=jnp.zeros(shape, jnp.float32),
                         fitness=jnp.full(shape, params.f_init, jnp.float32),
                         winners=winners.astype(jnp.int32),
-                        fired=jnp.zeros(shape[:1], jnp.int32))
+                        fired=jnp.zeros(shape[:1], fired))
 
 
 def trial_keys(key):
@@ -122,7 +132,7 @@ class _Carry(NamedTuple):
     onehot: Any          # f32[rules, actions] mask of the winners (likewise)
     phi: jax.Array       # f32[rules] phi(s_t)
     env_state: Any
-    fired: jax.Array     # i32[rules]
+    fired: jax.Array     # i32[rules] steps each rule was active in this trial
     done: jax.Array      # bool[]
 
 
@@ -250,7 +260,7 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
 
     carry = _Carry(tables=tables, winners=winners if per_step else None,
                    onehot=onehot if per_step else None, phi=phi0,
-                   env_state=env_state, fired=state.fired,
+                   env_state=env_state, fired=jnp.zeros(state.fired.shape, jnp.int32),
                    done=jnp.zeros(phi0.shape[1:], bool))
     carry, _ = jax.lax.scan(body, carry, jnp.arange(env.max_steps))
     tb = carry.tables
@@ -264,7 +274,8 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
     es = carry.env_state
     out = TrialOutput(payoff=env.payoff(es, params.env), success=es.success, steps=es.t,
                       winners=winners)
-    return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners, fired=carry.fired), out
+    return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners.astype(jnp.int32),
+                        fired=state.fired + carry.fired.astype(state.fired.dtype)), out
 
 
 def run_trial(key, state: LearnerState, pose, params, config: Config, env):

@@ -33,6 +33,7 @@ from fqjax.learner import (
     TAG_TRIAL,
     LearnerState,
     draw_trial,
+    fired_dtype,
     init,
     step_uniforms,
     trial,
@@ -145,14 +146,15 @@ def _programs(config: Config, env, devices=None):
     them have finished it.
     """
     devices = tuple(jax.local_devices() if devices is None else devices)
-    return _compiled_programs(config.replace(blocks=1, best="payoff"), env, devices)
+    fired = jnp.dtype(fired_dtype(config.num_trials * env.max_steps)).name
+    return _compiled_programs(config.replace(blocks=1, best="payoff"), env, devices, fired)
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled_programs(config: Config, env, devices: tuple):
+def _compiled_programs(config: Config, env, devices: tuple, fired: str):
 
     def init_all(keys, params):
-        return to_last(jax.vmap(lambda k, p: init(k, p, config))(keys, params))
+        return to_last(jax.vmap(lambda k, p: init(k, p, config, fired))(keys, params))
 
     def block_all(keys, state, block, params):
         params_last = to_last(params)
