@@ -274,7 +274,7 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
     es = carry.env_state
     out = TrialOutput(payoff=env.payoff(es, params.env), success=es.success, steps=es.t,
                       winners=winners)
-    return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners.astype(jnp.int32),
+    return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners,
                         fired=state.fired + carry.fired.astype(state.fired.dtype)), out
 
 

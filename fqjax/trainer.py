@@ -11,8 +11,9 @@ Layout: the public API has the learner axis first. Inside the compiled program
 the learner state lives with the learner axis *last* (``q: f32[rules, actions,
 N]``): the per-learner functions of ``learner.trial`` run directly on those
 arrays (their semantic axes lead, batch axes trail), so every elementwise op and
-every reduction over rules runs along contiguous learners. Only the random
-numbers are drawn per learner (``vmap`` over keys) and moved to the last axis.
+every reduction over rules runs along contiguous learners. The random numbers
+are drawn learner-last too (:mod:`fqjax.rng`, keys ``u32[2, N]``), and each
+device runs its share of the learners as its own program (``shard_map``).
 """
 from __future__ import annotations
 
@@ -172,6 +173,8 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
         def one_trial(state, xs):
             j, u_ga_j = xs
             t = block * config.trials_per_block + j
+            # Re-derived here rather than sliced from k_all: two hashes per learner,
+            # and a sliced key made XLA leave the loops that use it scalar (+13%).
             tkeys = rng.fold_in(rng.fold_in(keys_last, TAG_TRIAL), t)
             rand = draw_trial(tkeys, config, env)._replace(u_ga=u_ga_j)
             k_ga = trial_keys(tkeys)[0]
