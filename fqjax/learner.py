@@ -42,7 +42,7 @@ class LearnerState:
     q: jax.Array        # f32[rules, actions]  q_m^k
     dq: jax.Array       # f32[rules, actions]  latest (or averaged) Delta q_m^k (Eq. 5)
     fitness: jax.Array  # f32[rules, actions]  accuracy fitness f_m^k (Eq. 10)
-    winners: jax.Array  # i32[rules]           the FCS in use: w_m
+    winners: jax.Array  # u8[rules]            the FCS in use: w_m (i32 inside a trial)
     fired: jax.Array    # u16 or i32[rules]    steps on which rule m was active
 
 
@@ -79,7 +79,7 @@ def init(key, params, config: Config, fired=jnp.int32) -> LearnerState:
     winners = jax.random.randint(jax.random.fold_in(key, TAG_INIT), shape[:1], 0, shape[1])
     return LearnerState(q=q, dq=jnp.zeros(shape, jnp.float32),
                         fitness=jnp.full(shape, params.f_init, jnp.float32),
-                        winners=winners.astype(jnp.int32),
+                        winners=winners.astype(jnp.uint8),
                         fired=jnp.zeros(shape[:1], fired))
 
 
@@ -274,7 +274,8 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
     es = carry.env_state
     out = TrialOutput(payoff=env.payoff(es, params.env), success=es.success, steps=es.t,
                       winners=winners)
-    return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners,
+    # Stored as u8 (the state fits 2 KB); the trial itself works in i32.
+    return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners.astype(state.winners.dtype),
                         fired=state.fired + carry.fired.astype(state.fired.dtype)), out
 
 

@@ -183,7 +183,12 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
             state, out = trial(rand, ga_u, state, pose, params_last, config, env)
             return state, (out.payoff, out.success, out.steps, out.winners)
 
+        # The winners are stored as u8 but carried through the trial loop as i32
+        # (a u8 carry made the block 20% slower on XLA:CPU).
+        stored = state.winners.dtype
+        state = state.replace(winners=state.winners.astype(jnp.int32))
         state, outs = jax.lax.scan(one_trial, state, (js, u_ga))
+        state = state.replace(winners=state.winners.astype(stored))
         # outs: [trials, N] and [trials, rules, N] -> learner-first for the host.
         return state, BlockOutput(*(jnp.moveaxis(o, -1, 0) for o in outs))
 

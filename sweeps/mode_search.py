@@ -10,6 +10,10 @@ in one batched `fqjax.train` call per variant; then re-runs the best samples
 of each variant with more seeds. Writes JSON to OUT. Usage:
 
     python sweeps/mode_search.py --selection paper --samples 128 --seeds 8 --out runs/search
+
+``--factorial`` replaces the four variants by every combination of accuracy x
+fitness update x credit x target x Delta-q estimate (48), camera on only
+unless ``--camera both``.
 """
 from __future__ import annotations
 
@@ -24,6 +28,14 @@ VARIANTS = [
     {"credit": "all", "accuracy": "power", "fitness_update": "weighted"},
     {"credit": "action_set", "accuracy": "signed", "fitness_update": "weighted"},
 ]
+
+
+def factorial():
+    import itertools
+    modes = {"accuracy": ("exp", "power", "signed"), "fitness_update": ("plain", "weighted"),
+             "credit": ("all", "action_set"), "target": ("sarsa", "q"),
+             "dq_estimate": ("latest", "average")}
+    return [dict(zip(modes, combo)) for combo in itertools.product(*modes.values())]
 
 
 def sample(rng, n, epsilon=False):
@@ -64,6 +76,10 @@ def main():
     ap.add_argument("--selection", default="paper", choices=["paper", "xcs", "egreedy"])
     ap.add_argument("--variants", type=int, default=len(VARIANTS),
                     help="use only the first K structural variants")
+    ap.add_argument("--factorial", action="store_true",
+                    help="every accuracy x fitness_update x credit x target x dq_estimate")
+    ap.add_argument("--camera", choices=["both", "on", "off"], default=None,
+                    help="camera model settings to run (default: both; on with --factorial)")
     args = ap.parse_args()
     use_all_cores()
     import numpy as np
@@ -71,8 +87,12 @@ def main():
     from fqjax import io
     rng = np.random.default_rng(0)
     results = []
-    for variant in VARIANTS[:args.variants]:
-        for camera in (True, False):
+    out = Path(args.out) / f"{args.selection}_{'factorial_' if args.factorial else ''}search.json"
+    variants = factorial() if args.factorial else VARIANTS[:args.variants]
+    camera_arg = args.camera or ("on" if args.factorial else "both")
+    cameras = {"both": (True, False), "on": (True,), "off": (False,)}[camera_arg]
+    for variant in variants:
+        for camera in cameras:
             hp = sample(rng, args.samples, epsilon=args.selection == "egreedy")
             both, first, last = run(variant, camera, hp, args.seeds, selection=args.selection)
             top = np.argsort(-(last + both))[:args.top]
@@ -95,7 +115,7 @@ def main():
                   f"confirmed best test-both {best['test_both']:.3f} "
                   f"(payoff {best['payoff_block1']:.3f} -> {best['payoff_block30']:.3f})",
                   flush=True)
-    io.write_json(Path(args.out) / f"{args.selection}_search.json", results)
+            io.write_json(out, results)  # after every variant: a stopped search keeps its part
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -162,36 +163,43 @@ def test_parquet_tables_match_the_csv(tmp_path):
 
 
 def _cli_sweep(folder, toml, env=None, extra=()):
+    """Starts ``fqjax sweep`` in the background; its output goes to a log file (a
+    pipe nobody reads while the test waits on another process could fill up)."""
     (folder / "s.toml").write_text(toml)
-    return subprocess.Popen([sys.executable, "-m", "fqjax.cli", "sweep", str(folder / "s.toml"),
+    log = open(folder / f"log{len(list(folder.glob('log*')))}.txt", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "fqjax.cli", "sweep", str(folder / "s.toml"),
                              "--out", str(folder / "out"), *extra], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=log, stderr=subprocess.STDOUT, text=True)
+    log.close()  # the child holds its own copy
+    proc.log = Path(log.name)
+    return proc
 
 
 SMALL = TINY.replace("seeds = 6", "seeds = 5").split("[[grid]]\nnu")[0]
 
 
 def test_sweep_tables_identical_on_1_and_4_devices_and_2_processes(tmp_path):
-    tables = {}
+    # All four processes start together (compile-bound: on 2 cores this halves the wait).
+    procs = {}
     for name, count in (("one", 1), ("four", 4)):
         d = tmp_path / name
         d.mkdir()
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={count}"}
-        p = _cli_sweep(d, SMALL, env)
-        assert p.wait(300) == 0, p.stdout.read()
-        tables[name] = (d / "out" / "results.csv").read_text()
-    assert json.loads((tmp_path / "four" / "out" / "manifest.json").read_text())["devices"] == 4
+        procs[name] = [_cli_sweep(d, SMALL, env)]
     # Two processes on this host under jax.distributed, one device each.
     d = tmp_path / "dist"
     d.mkdir()
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
     port = 20000 + os.getpid() % 20000
-    procs = [_cli_sweep(d, SMALL, env, ["--coordinator", f"localhost:{port}",
-                                        "--num-processes", "2", "--process-id", str(i)])
-             for i in range(2)]
-    for p in procs:
-        assert p.wait(300) == 0, p.stdout.read()
-    assert (d / "out" / "results.csv").read_text() == tables["one"] == tables["four"]
+    procs["dist"] = [_cli_sweep(d, SMALL, env, ["--coordinator", f"localhost:{port}",
+                                                "--num-processes", "2", "--process-id", str(i)])
+                     for i in range(2)]
+    for group in procs.values():
+        for p in group:
+            assert p.wait(300) == 0, p.log.read_text()
+    tables = {name: (tmp_path / name / "out" / "results.csv").read_text() for name in procs}
+    assert tables["dist"] == tables["one"] == tables["four"]
+    assert json.loads((tmp_path / "four" / "out" / "manifest.json").read_text())["devices"] == 4
     assert json.loads((d / "out" / "manifest.json").read_text())["processes"] == 2
 
 
