@@ -78,6 +78,8 @@ def main():
                     help="use only the first K structural variants")
     ap.add_argument("--factorial", action="store_true",
                     help="every accuracy x fitness_update x credit x target x dq_estimate")
+    ap.add_argument("--ga-period", choices=["trial", "step"], default="trial",
+                    help="Config.ga_period of every variant")
     ap.add_argument("--camera", choices=["both", "on", "off"], default=None,
                     help="camera model settings to run (default: both; on with --factorial)")
     args = ap.parse_args()
@@ -87,8 +89,10 @@ def main():
     from fqjax import io
     rng = np.random.default_rng(0)
     results = []
-    out = Path(args.out) / f"{args.selection}_{'factorial_' if args.factorial else ''}search.json"
+    tag = ("factorial_" if args.factorial else "") + ("step_" if args.ga_period == "step" else "")
+    out = Path(args.out) / f"{args.selection}_{tag}search.json"
     variants = factorial() if args.factorial else VARIANTS[:args.variants]
+    variants = [{**v, "ga_period": args.ga_period} for v in variants]
     camera_arg = args.camera or ("on" if args.factorial else "both")
     cameras = {"both": (True, False), "on": (True,), "off": (False,)}[camera_arg]
     for variant in variants:
@@ -103,6 +107,9 @@ def main():
                      "search_mean_payoff_block1": float(first.mean()),
                      "search_mean_payoff_block30": float(last.mean()),
                      "search_max_payoff_gain": float((last - first).max()),
+                     "search_samples": {"test_both": both.round(4).tolist(),
+                                        "payoff_block1": first.round(4).tolist(),
+                                        "payoff_block30": last.round(4).tolist()},
                      "confirmed": [{"params": {k: float(v[i]) for k, v in hp.items()},
                                     "test_both": float(conf[0][j]),
                                     "payoff_block1": float(conf[1][j]),

@@ -27,6 +27,17 @@ def test_result_shapes_and_dtypes(result):
     assert np.all((result.payoff >= 0) & (result.payoff <= 1))
     assert np.all((result.steps >= 1) & (result.steps <= 100))
     assert np.all((result.best_fcs >= 0) & (result.best_fcs < 6))
+    assert result.state.winners.shape == (n, rules) and result.state.winners.dtype == np.uint8
+    assert np.all(result.state.winners < 6)
+
+
+def test_paper_protocol_state_fits_2_kb_per_learner():
+    """Issue 5's target: q, dq, f f32[27, 6], winners u8[27], fire counts u16[27]."""
+    from fqjax.learner import fired_dtype
+    config = fqjax.Config()
+    state = init(jax.random.PRNGKey(0), fqjax.default_params(), config,
+                 fired_dtype(config.num_trials * ChaseBall().max_steps))
+    assert sum(x.nbytes for x in jax.tree.leaves(state)) == 2025 <= 2048
 
 
 def test_best_fcs_is_a_best_trial_of_the_last_block(result):
