@@ -1,0 +1,214 @@
+"""Why the faithful `paper` mode does not learn chase-ball (issue 3): a figure.
+
+Trains N learners each (paper protocol, camera on) with the faithful `paper`
+mode at the default nu = 1, with a sharp nu = 3000, with the best setting of the
+GA-every-step search, and with `egreedy` as the yardstick, and reads the
+learners' final state (30 blocks):
+
+(a) how much the roulette wheel (plus mutation) favours any action at all:
+    per active rule, the probability of its most likely action (1/6 = uniform);
+(b) whether it favours the *good* action: per active rule, the probability of
+    the action with the highest learned q_m^k (what a strength-based learner
+    would pick);
+(c) per active rule, the rank correlation of fitness and q over its actions
+    (mean fitness and mean q per command go to the JSON);
+(d) with ``--search``, the outcome of every sampled configuration of the
+    paper-mode searches (``sweeps/mode_search.py`` JSON files): the fraction of
+    learners behind the ball from both poses, against the 80% bar.
+
+It also tests three FCSs of every learner greedily from both poses: its best
+trial's (the protocol's), each rule's most accurate action, and each rule's
+highest-valued action (the q that SARSA learned alongside the GA).
+
+Writes ``why_paper.json`` and ``why_paper.png`` to OUT. Usage:
+
+    python sweeps/why_paper.py --learners 1000 --out docs --search \\
+        docs/paper_search.json docs/paper_factorial_search.json \\
+        docs/search_wide/paper_search.json docs/search_step/paper_search.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from fqjax.cli import use_all_cores
+
+#: The best confirmed sample of the GA-every-step search (docs/search_step/): its
+#: training payoff rises (0.03 -> 0.48) although its FCSs fail the test.
+STEP = ({"credit": "action_set", "accuracy": "signed", "fitness_update": "weighted",
+         "ga_period": "step"},
+        {"alpha": 0.20316, "chi": 0.99529, "dq0": 5e-05, "f_init": 0.91026, "gamma": 0.77908,
+         "lambda_": 0.43518, "nu": 2658.14429, "p_mut": 0.02923})
+RUNS = (("paper, ν = 1 (default)", "paper", {}, {}),
+        ("paper, ν = 3000", "paper", {}, {"nu": 3000.0}),
+        ("paper, signed, GA every step", "paper", *STEP),
+        ("egreedy (yardstick)", "egreedy", {}, {}))
+
+
+def wheel(fitness, p_mut):
+    """Selection probabilities f32[N, rules, K] of the `paper` GA: roulette over the
+    fitness (non-finite and negative weights as 0, an all-zero row uniform; as
+    `fqjax.ga.roulette`), then mutation to a uniform action with probability p_m."""
+    import numpy as np
+    w = np.where(np.isfinite(fitness) & (fitness > 0), fitness, 0.0)
+    k = w.shape[-1]
+    total = w.sum(-1, keepdims=True)
+    w = np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / k)
+    return (1 - p_mut) * w + p_mut / k
+
+
+def egreedy_probs(q, eps):
+    import numpy as np
+    k = q.shape[-1]
+    top = np.argmax(q, axis=-1)
+    return (1 - eps) * (np.arange(k) == top[..., None]) + eps / k
+
+
+def rank_corr(a, b):
+    """Spearman's rank correlation of each row of ``a`` with the same row of ``b``
+    (average ranks for ties; NaN where a row is constant)."""
+    import numpy as np
+    from scipy.stats import rankdata
+    ra, rb = rankdata(a, axis=1), rankdata(b, axis=1)
+    ra, rb = ra - ra.mean(1, keepdims=True), rb - rb.mean(1, keepdims=True)
+    den = np.sqrt((ra ** 2).sum(1) * (rb ** 2).sum(1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, (ra * rb).sum(1) / den, np.nan)
+
+
+def analyse(result, selection, params):
+    import numpy as np
+    s = result.state
+    q, f = np.asarray(s.q, np.float64), np.asarray(s.fitness, np.float64)
+    active = np.asarray(s.fired) > 0                              # [N, rules]
+    if selection == "egreedy":
+        p = egreedy_probs(q, float(params.epsilon))
+    else:
+        p = wheel(f, float(params.p_mut))
+    best_q = np.argmax(q, axis=-1)
+    p_top = p.max(-1)[active]
+    p_best_q = np.take_along_axis(p, best_q[..., None], -1)[..., 0][active]
+    rho = (rank_corr(f[active], q[active]) if selection != "egreedy"
+           else np.full(p_top.shape, np.nan))
+    import fqjax
+    # The greedy test of three FCSs per learner: the best trial's (the protocol's),
+    # each rule's most accurate action, and each rule's highest-valued action.
+    tests = {}
+    for name, fcs in (("best_fcs", None),
+                      ("argmax_fitness", np.argmax(s.fitness, -1).astype(np.int32)),
+                      ("argmax_q", np.argmax(s.q, -1).astype(np.int32))):
+        _, suc = fqjax.test_fcs(result, fcs)
+        tests[name] = float(suc.all(axis=1).mean())
+    return {"test_both": tests, "p_top": p_top, "p_best_q": p_best_q, "rho": rho,
+            "fitness_by_command": (f / float(params.eta)).mean(axis=(0, 1)),
+            "q_by_command": q.mean(axis=(0, 1)),
+            "stop_share_best_fcs": float(np.mean(result.best_fcs == 5)),
+            "payoff_block1": float(result.block_mean("payoff")[:, 0].mean()),
+            "payoff_block30": float(result.block_mean("payoff")[:, -1].mean())}
+
+
+def search_samples(paths):
+    import numpy as np
+    vals, best = [], []
+    for path in paths:
+        for entry in json.loads(Path(path).read_text()):
+            if "search_samples" in entry:
+                vals.extend(entry["search_samples"]["test_both"])
+            best.extend(c["test_both"] for c in entry["confirmed"])
+    return np.asarray(vals), np.asarray(best)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--learners", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="runs/why_paper")
+    ap.add_argument("--search", nargs="*", default=[],
+                    help="mode_search JSON files of the paper mode, for panel (d)")
+    args = ap.parse_args()
+    use_all_cores()
+    import numpy as np
+
+    import fqjax
+    from envs.chase_ball import COMMANDS
+    from fqjax import io, plots
+
+    summary, data = [], {}
+    for label, selection, structure, change in RUNS:
+        config = fqjax.Config(selection=selection, **structure)
+        p = fqjax.default_params(config).replace(**change)
+        r = fqjax.train(args.seed, config, p, args.learners)
+        a = analyse(r, selection, p)
+        data[label] = a
+        row = {"run": label, "selection": selection, **structure, **change,
+               "learners": args.learners,
+               "active_rules": int(a["p_top"].size),
+               "p_top_median": float(np.median(a["p_top"])),
+               "p_top_quantiles_5_95": np.quantile(a["p_top"], [0.05, 0.95]).round(4).tolist(),
+               "p_best_q_mean": float(a["p_best_q"].mean()),
+               "rank_corr_fitness_q_mean": (None if selection == "egreedy"
+                                            else float(np.nanmean(a["rho"]))),
+               "fitness_by_command": dict(zip(COMMANDS, a["fitness_by_command"].round(4).tolist())),
+               "q_by_command": dict(zip(COMMANDS, a["q_by_command"].round(4).tolist())),
+               **{k: a[k] for k in ("stop_share_best_fcs", "payoff_block1", "payoff_block30",
+                                    "test_both")}}
+        summary.append(row)
+        print(json.dumps(row), flush=True)
+    out = Path(args.out)
+    report = {"runs": summary}
+    samples, confirmed = search_samples(args.search)
+    if samples.size:
+        report["search"] = {"files": args.search, "samples": int(samples.size),
+                            "samples_at_least_0.8": int((samples >= 0.8).sum()),
+                            "best_sample": float(samples.max()),
+                            "best_confirmed": float(confirmed.max())}
+        print(json.dumps(report["search"]), flush=True)
+    io.write_json(out / "why_paper.json", report)
+
+    plt = plots._pyplot()
+    fig, ax = plt.subplots(1, 4 if samples.size else 3, figsize=(19 if samples.size else 15, 4.2))
+    bins = np.linspace(0, 1, 41)
+    for label, a in data.items():
+        ax[0].hist(a["p_top"], bins=bins, histtype="step", density=True, label=label, lw=1.5)
+        ax[1].hist(a["p_best_q"], bins=bins, histtype="step", density=True, label=label, lw=1.5)
+    for i in (0, 1):
+        ax[i].axvline(1 / 6, color="k", ls=":", lw=1)
+        ax[i].set_ylabel("density over active rules × learners")
+        ax[i].set_yscale("log")
+    ax[0].set_xlabel("probability of the rule's most likely action")
+    ax[0].set_title("(a) how sharp is the selection? (1/6 = uniform)")
+    ax[1].set_xlabel("probability of the action with the highest q")
+    ax[1].set_title("(b) does it pick the best-valued action?")
+    ax[0].legend(fontsize=8)
+    rbins = np.linspace(-1, 1, 41)
+    for label, a in list(data.items())[:3]:
+        ax[2].hist(a["rho"][np.isfinite(a["rho"])], bins=rbins, histtype="step", density=True,
+                   label=label, lw=1.5)
+    ax[2].axvline(0, color="k", ls=":", lw=1)
+    ax[2].set_xlabel("rank correlation of f_m^k and q_m^k over the 6 actions")
+    ax[2].set_ylabel("density over active rules × learners")
+    ax[2].set_title("(c) is the accurate action the valuable one?")
+    ax[2].legend(fontsize=8)
+    if samples.size:
+        step = 1 / 64
+        sb = np.arange(0, 1 + 2 * step, step) - step / 2
+        ax[3].hist(samples, bins=sb, color="C0",
+                   label=f"{samples.size} sampled configs (4 or 8 seeds each)")
+        ax[3].plot(confirmed, np.full(confirmed.shape, 0.7), "g|", ms=12,
+                   label=f"{confirmed.size} re-run on 128 seeds (best {confirmed.max():.0%})")
+        ax[3].axvline(0.8, color="r", ls="--", lw=1, label="the 80% bar")
+        ax[3].set_xlim(-0.02, 1.0)
+        ax[3].set_yscale("log")
+        ax[3].set_ylim(0.5, None)
+        ax[3].set_xlabel("learners behind the ball from both poses")
+        ax[3].set_ylabel("configurations")
+        ax[3].set_title("(d) every sampled paper-mode configuration")
+        ax[3].legend(fontsize=8)
+    fig.tight_layout()
+    plots._save(fig, out / "why_paper.png")
+    print(f"wrote {out / 'why_paper.json'} and {out / 'why_paper.png'}")
+
+
+if __name__ == "__main__":
+    main()
