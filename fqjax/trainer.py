@@ -266,8 +266,9 @@ def prepare(root, config: Config, params_b: Params, ids, env, devices=None, pad_
     # Padding learners take ids past every real one; their results are dropped.
     run_ids = np.concatenate([ids, (ids.max() if pad_from is None else pad_from - 1) + 1
                               + np.arange(pad, dtype=np.int32)])
-    run_params = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad)]),
-                              params_b)
+    # On the host (NumPy): one eager jnp op per leaf and chunk cost more than the copy.
+    run_params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, 0)]),
+                              jax.device_get(params_b))
     programs = _programs(config, env, devices)
     keys = _shard_first(learner_keys(root, jnp.asarray(run_ids)), mesh)
     run_params = _shard_first(run_params, mesh)
