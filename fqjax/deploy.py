@@ -170,6 +170,13 @@ def from_dict(d) -> FCS:
         _require(a.shape == shape, f"FCS file: rules.{name} has shape {a.shape}, "
                  f"expected {shape} for {m} rules")
         _require(np.all(np.isfinite(a)), f"FCS file: rules.{name} has non-finite values")
+        info = np.iinfo(dtype) if np.issubdtype(dtype, np.integer) else np.finfo(dtype)
+        bad = (a < info.min) | (a > info.max)
+        _require(not np.any(bad), f"FCS file: rules.{name} has values outside the range of "
+                 f"{np.dtype(dtype).name}: {a[bad][:3].tolist()}")
+        if np.issubdtype(dtype, np.integer):
+            _require(np.all(a == np.round(a)), f"FCS file: rules.{name} must be whole numbers, "
+                     f"got {a[a != np.round(a)][:3].tolist()}")
         arrays[name] = a.astype(dtype)
     _require(np.all((arrays["winners"] >= 0) & (arrays["winners"] < k)),
              f"FCS file: rules.winners must be command indices in [0, {k})")

@@ -81,6 +81,10 @@ def _bad(tmp_path, trained, mutate):
     (lambda d: d["rules"].pop("q"), r"rules.q is missing"),
     (lambda d: d["rules"].update(winners=[0] * 26), r"rules.winners has shape \(26,\)"),
     (lambda d: d["rules"].update(winners=[7] * 27), "command indices"),
+    (lambda d: d["rules"].update(winners=[2.5] * 27), r"rules.winners must be whole numbers"),
+    (lambda d: d["rules"].update(winners=[1e20] * 27), r"outside the range of int32"),
+    (lambda d: d["rules"]["q"][0].__setitem__(0, 1e300), r"rules.q has values outside the range "
+     r"of float32: \[1e\+300\]"),
     (lambda d: d["partitions"].update(membership="bell"), "membership 'bell' is unknown"),
     (lambda d: d["partitions"]["centers"][0].reverse(), "strictly ascending"),
 ])
