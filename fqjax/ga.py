@@ -13,6 +13,13 @@ from fqjax import rng
 from fqjax.config import Config
 
 
+def wheel_weights(weights):
+    """The roulette's guarded weights (axis 1 = the sub-population): non-finite and
+    negative weights count as 0, and a row whose weights are all 0 becomes uniform."""
+    w = jnp.where(jnp.isfinite(weights) & (weights > 0.0), weights, 0.0)
+    return jnp.where(jnp.sum(w, axis=1, keepdims=True) > 0.0, w, 1.0)
+
+
 def roulette(u, weights):
     """Roulette-wheel index ``i32[rules, B...]`` from ``u`` f32[rules, B...] in [0, 1)
     and weights ``f32[rules, K, B...]``.
@@ -21,8 +28,7 @@ def roulette(u, weights):
     wheel is uniform. A zero-weight individual is never chosen otherwise, and a
     NaN fitness can never be selected.
     """
-    w = jnp.where(jnp.isfinite(weights) & (weights > 0.0), weights, 0.0)
-    w = jnp.where(jnp.sum(w, axis=1, keepdims=True) > 0.0, w, 1.0)
+    w = wheel_weights(weights)
     cum = jnp.cumsum(w, axis=1)
     idx = jnp.sum(cum <= (u * cum[:, -1])[:, None], axis=1)
     k = jnp.arange(w.shape[1]).reshape((1, -1) + (1,) * (w.ndim - 2))

@@ -47,15 +47,15 @@ RUNS = (("paper, ν = 1 (default)", "paper", {}, {}),
 
 
 def wheel(fitness, p_mut):
-    """Selection probabilities f32[N, rules, K] of the `paper` GA: roulette over the
-    fitness (non-finite and negative weights as 0, an all-zero row uniform; as
-    `fqjax.ga.roulette`), then mutation to a uniform action with probability p_m."""
+    """Selection probabilities [N, rules, K] of the `paper` GA: roulette over the
+    fitness (guarded as `fqjax.ga.roulette` does), then mutation to a uniform
+    action with probability p_m."""
     import numpy as np
-    w = np.where(np.isfinite(fitness) & (fitness > 0), fitness, 0.0)
-    k = w.shape[-1]
-    total = w.sum(-1, keepdims=True)
-    w = np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / k)
-    return (1 - p_mut) * w + p_mut / k
+
+    from fqjax import ga
+    w = np.asarray(ga.wheel_weights(np.moveaxis(fitness, -1, 1)), np.float64)
+    w = np.moveaxis(w / w.sum(1, keepdims=True), 1, -1)
+    return (1 - p_mut) * w + p_mut / w.shape[-1]
 
 
 def egreedy_probs(q, eps):
@@ -79,6 +79,8 @@ def rank_corr(a, b):
 
 def analyse(result, selection, params):
     import numpy as np
+
+    import fqjax
     s = result.state
     q, f = np.asarray(s.q, np.float64), np.asarray(s.fitness, np.float64)
     active = np.asarray(s.fired) > 0                              # [N, rules]
@@ -91,7 +93,6 @@ def analyse(result, selection, params):
     p_best_q = np.take_along_axis(p, best_q[..., None], -1)[..., 0][active]
     rho = (rank_corr(f[active], q[active]) if selection != "egreedy"
            else np.full(p_top.shape, np.nan))
-    import fqjax
     # The greedy test of three FCSs per learner: the best trial's (the protocol's),
     # each rule's most accurate action, and each rule's highest-valued action.
     tests = {}
