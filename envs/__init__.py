@@ -1,8 +1,13 @@
-"""Environments for fqjax, brax-style. Importing this package registers
-``chase_ball`` with brax, so ``brax.envs.get_environment("chase_ball")`` works.
+"""Environments for fqjax (import name ``fqjax_envs``; the folder is ``envs/``).
 
-This package never imports ``fqjax``: the environment stands alone.
-(An unrelated PyPI package is also called ``envs``; this one ships with fqjax.)
+- ``chase_ball``: the paper's soccer-robot task, a brax ``Env`` that is also an
+  fqjax environment. Importing this package registers it with brax, so
+  ``brax.envs.get_environment("chase_ball")`` works.
+- ``gymnax_env.GymnaxEnv``: any gymnax task with discrete actions, adapted to the
+  fqjax environment protocol (imported on first use; needs gymnax).
+
+This package never imports ``fqjax``: the environments stand alone, and fqjax
+calls them through its protocol (``fqjax.env.Environment``).
 """
 import contextlib as _contextlib
 import io as _io
@@ -17,7 +22,7 @@ for _line in _buf.getvalue().splitlines():
     if not _line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
         print(_line, file=_sys.stdout)
 
-from envs.chase_ball import (  # noqa: E402
+from .chase_ball import (  # noqa: E402
     COMMANDS,
     NOISE_SIZE,
     NUM_COMMANDS,
@@ -39,8 +44,16 @@ from envs.chase_ball import (  # noqa: E402
 
 _brax_envs.register_environment("chase_ball", ChaseBall)
 
+
+def __getattr__(name):
+    if name == "GymnaxEnv":
+        from .gymnax_env import GymnaxEnv
+        return GymnaxEnv
+    raise AttributeError(f"module 'fqjax_envs' has no attribute {name!r}")
+
+
 __all__ = [
-    "COMMANDS", "NOISE_SIZE", "NUM_COMMANDS", "OBS_NAMES", "PAPER_POSES", "RESET_NOISE_SIZE", "ChaseBall",
-    "EnvParams", "EnvState", "command_index", "command_velocities", "payoff",
-    "random_pose", "reset_to", "step_command", "step_velocity", "wrap_angle",
+    "COMMANDS", "NOISE_SIZE", "NUM_COMMANDS", "OBS_NAMES", "PAPER_POSES", "RESET_NOISE_SIZE",
+    "ChaseBall", "EnvParams", "EnvState", "GymnaxEnv", "command_index", "command_velocities",
+    "payoff", "random_pose", "reset_to", "step_command", "step_velocity", "wrap_angle",
 ]

@@ -63,10 +63,11 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs import base as brax_base
 from flax import struct
 
-from envs import trig
+from . import trig
 
 COMMANDS = ("MOVE_FORWARD", "LEFT_FORWARD", "RIGHT_FORWARD", "LEFT_TURN", "RIGHT_TURN", "STOP")
 NUM_COMMANDS = len(COMMANDS)
@@ -267,31 +268,120 @@ def command_index(action):
     return jnp.argmax(jnp.where(jnp.isnan(action), -jnp.inf, action)).astype(jnp.int32)
 
 
+def _check_range(name, value, lo, hi, lo_open=False, hi_open=False, why=""):
+    """Raises ValueError naming ``env.name`` if any entry of ``value`` is outside."""
+    v = np.asarray(value, np.float64)
+    bad = (v < lo) | (v > hi)
+    if lo_open:
+        bad |= v == lo
+    if hi_open:
+        bad |= v == hi
+    if np.any(bad):
+        first = v[bad].flat[0] if v.ndim else v.item()
+        allowed = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        raise ValueError(f"params.env.{name} = {float(first)!r} is outside its range "
+                         f"{allowed}{why}")
+
+
+def check_params(params: EnvParams) -> None:
+    """Host-side range checks of chase-ball's numbers (each leaf a scalar or f32[N]).
+
+    Raises ValueError naming the field, the value and what is allowed: positive
+    sizes, speeds, times and d_near; ball and goal on the pitch and apart; angles in
+    range; the paper's test poses on the pitch.
+    """
+    p = jax.tree.map(lambda x: np.asarray(x, np.float64) if not isinstance(x, bool)
+                     and np.asarray(x).dtype != bool else np.asarray(x), params)
+    inf = math.inf
+    for name in ("field_width", "field_height", "dt", "d_near"):
+        _check_range(name, getattr(p, name), 0.0, inf, lo_open=True, hi_open=True)
+    for name in ("v_forward", "v_diagonal", "w_diagonal", "w_turn", "motion_noise",
+                 "heading_noise", "sense_noise_d", "sense_noise_angle", "memory_noise_growth",
+                 "behind_offset", "success_bonus"):
+        _check_range(name, getattr(p, name), 0.0, inf, hi_open=True)
+    for name in ("fov", "behind_ball_angle", "behind_goal_angle"):
+        _check_range(name, getattr(p, name), 0.0, math.pi, lo_open=True)
+    for name, size in (("ball_x", "field_width"), ("goal_x", "field_width"),
+                       ("ball_y", "field_height"), ("goal_y", "field_height")):
+        v, hi = np.broadcast_arrays(getattr(p, name), getattr(p, size))
+        bad = (v < 0) | (v > hi)
+        if np.any(bad):
+            raise ValueError(f"params.env.{name} = {float(v[bad].flat[0])!r} is off the pitch: "
+                             f"it must lie in [0, {size}] = [0, {float(hi[bad].flat[0]):g}]")
+    same = (np.asarray(p.ball_x) == np.asarray(p.goal_x)) & (
+        np.asarray(p.ball_y) == np.asarray(p.goal_y))
+    if np.any(same):
+        raise ValueError("params.env.goal_x/goal_y equal ball_x/ball_y: the goal must differ "
+                         "from the ball (it defines which side is 'behind')")
+    for i, (x, y, _) in enumerate(PAPER_POSES):
+        if np.any(np.asarray(p.field_width) < x) or np.any(np.asarray(p.field_height) < y):
+            raise ValueError(f"params.env.field_width/field_height: the test pose "
+                             f"{'AB'[i]} ({x:g}, {y:g}) would lie off the pitch")
+
+
+#: Linguistic labels of the default three sets of each input (ascending centres).
+SET_LABELS = (("NEAR", "MEDIUM", "FAR"), ("RIGHT", "AHEAD", "LEFT"), ("RIGHT", "AHEAD", "LEFT"))
+#: The default fuzzy partitions (cm, rad): ball angle and goal angle at +-20 degrees.
+DEFAULT_CENTERS = ((20.0, 60.0, 120.0), (-math.radians(20.0), 0.0, math.radians(20.0)),
+                   (-math.radians(20.0), 0.0, math.radians(20.0)))
+
+
 class ChaseBall(brax_base.Env):
-    """The chase-ball task as a brax ``Env`` (see the module docstring: its spec sheet).
+    """The chase-ball task: a brax ``Env`` and an fqjax environment (see the module
+    docstring: its spec sheet).
 
     Args:
       params: :class:`EnvParams` (default: the documented numbers).
-      max_steps: the trial's time limit in steps, used to normalise the payoff.
-        brax's ``EpisodeWrapper`` applies the limit itself (``episode_length``);
-        the fqjax trainer uses it as the trial length.
-      start: ``"paper"`` (one of the two test poses at random) or ``"random"``.
+      max_steps: the trial's time limit in steps (a truncation), which also
+        normalises the payoff. brax's ``EpisodeWrapper`` applies its own limit
+        (``episode_length``); the fqjax trainer uses this one as the trial length.
+      start: the start schedule: ``"paper"`` (the test poses; brax's ``reset``
+        picks one at random) or ``"random"``; None (the default) leaves it to the
+        fqjax trainer's ``Config.start`` (brax's ``reset`` then uses ``"paper"``).
+        The trainer refuses an env whose ``start`` differs from ``Config.start``.
     """
 
+    name = "chase_ball"
+    obs_names = OBS_NAMES
+    command_names = COMMANDS
+    set_labels = SET_LABELS
+    default_centers = DEFAULT_CENTERS
+    #: reset, step, payoff and success take trailing batch axes (no vmap needed).
+    batched = True
+    #: A terminal state is absorbing (``step_*`` leave pose, t, terminal and
+    #: success unchanged), so the trainer need not freeze the env state itself.
+    absorbing = True
+    noise_size = NOISE_SIZE
+    reset_noise_size = RESET_NOISE_SIZE
+    #: The paper's two test poses (x cm, y cm, heading rad).
+    test_poses = PAPER_POSES
+    num_test_starts = len(PAPER_POSES)
+    #: The start schedule ``fqjax.default_config`` picks: the paper's poses in turn.
+    default_start = "paper"
+
     def __init__(self, params: EnvParams | None = None, max_steps: int = 100,
-                 start: str = "paper", **kwargs):
-        if start not in ("paper", "random"):
-            raise ValueError(f"start must be 'paper' or 'random', got {start!r}")
+                 start: str | None = None):
+        if start not in (None, "paper", "random"):
+            raise ValueError(f"start must be 'paper', 'random' or None, got {start!r}")
         if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
             raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
+        if params is not None and not isinstance(params, EnvParams):
+            raise TypeError(f"params must be EnvParams, got {type(params).__name__}")
         self.params = EnvParams() if params is None else params
         self.max_steps = max_steps
         self.start = start
 
+    @property
+    def spec(self) -> dict:
+        """The ``fqjax.make_env`` arguments that rebuild this env (its numbers are
+        recorded separately, as params)."""
+        out = {"name": self.name, "max_steps": self.max_steps}
+        return out if self.start is None else {**out, "start": self.start}
+
     # Hashable by its settings, so jitted trainers can take the env as static.
     def _key(self):
         return (type(self), self.max_steps, self.start,
-                tuple(jax.tree_util.tree_leaves(jax.tree.map(lambda x: float(x), self.params))))
+                tuple(np.asarray(x).tolist() for x in jax.tree_util.tree_leaves(self.params)))
 
     def __hash__(self):
         return hash(self._key())
@@ -299,41 +389,69 @@ class ChaseBall(brax_base.Env):
     def __eq__(self, other):
         return isinstance(other, ChaseBall) and self._key() == other._key()
 
-    def start_pose(self, key):
-        if self.start == "random":
-            return random_pose(jax.random.uniform(key, (3,), jnp.float32), self.params)
+    def __repr__(self):
+        return f"ChaseBall(max_steps={self.max_steps}, start={self.start!r})"
+
+    # -- the fqjax environment protocol (numbers from ``params``, not self.params) --
+
+    @staticmethod
+    def obs_bounds(params: EnvParams):
+        """distance in [0, the pitch's diagonal], angles in [-pi, pi]."""
+        diag = math.hypot(float(np.max(params.field_width)), float(np.max(params.field_height)))
+        return ((0.0, diag), (-math.pi, math.pi), (-math.pi, math.pi))
+
+    @staticmethod
+    def check_params(params: EnvParams) -> None:
+        check_params(params)
+
+    @staticmethod
+    def random_start(key, params: EnvParams):
+        """A uniform random pose left of the ball (:func:`random_pose`)."""
+        return random_pose(jax.random.uniform(key, (3,), jnp.float32), params)
+
+    @staticmethod
+    def test_start(index, key, params: EnvParams):
+        """Test pose ``index`` (0: A, 1: B), selected by a one-hot mask."""
+        del key, params
         poses = jnp.asarray(PAPER_POSES, jnp.float32)
-        return jnp.where(jax.random.bernoulli(key), poses[1], poses[0])
+        onehot = (jnp.arange(len(PAPER_POSES)) == index).astype(jnp.float32)
+        return jnp.sum(onehot[:, None] * poses, axis=0)
 
-    def reset(self, rng: jax.Array) -> brax_base.State:
-        k_pose, k_obs, k_next = jax.random.split(rng, 3)
-        noise = jax.random.normal(k_obs, (RESET_NOISE_SIZE,), jnp.float32)
-        es, obs = reset_to(self.start_pose(k_pose), self.params, noise)
-        zero = jnp.zeros((), jnp.float32)
-        return brax_base.State(pipeline_state=es, obs=obs, reward=zero, done=zero,
-                               metrics={"success": zero, "payoff": zero},
-                               info={"rng": k_next})
+    def reset(self, *args):
+        """fqjax: ``reset(start, key, noise, params) -> (EnvState, obs)``; brax:
+        ``reset(rng) -> brax State`` (:meth:`brax_reset`). Told apart by the number
+        of arguments, so one object serves both APIs."""
+        if len(args) == 1:
+            return self.brax_reset(*args)
+        start, key, noise, params = args
+        return reset_to(start, params, noise)
 
-    def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
-        k_noise, k_next = jax.random.split(state.info["rng"])
-        noise = jax.random.normal(k_noise, (NOISE_SIZE,), jnp.float32)
-        es, obs, reward, terminal = step_command(
-            state.pipeline_state, command_index(action), self.params, noise)
-        info = dict(state.info, rng=k_next)
-        done = terminal | (es.t >= self.max_steps)
-        metrics = dict(state.metrics, success=es.success.astype(jnp.float32),
-                       payoff=jnp.where(done, payoff(es, self.params, self.max_steps), 0.0))
-        return state.replace(pipeline_state=es, obs=obs, reward=reward,
-                             done=terminal.astype(jnp.float32), metrics=metrics, info=info)
+    def step(self, *args):
+        """fqjax: ``step(state, command, key, noise, params) -> (EnvState, obs,
+        reward, terminal)``; brax: ``step(state, action) -> brax State``
+        (:meth:`brax_step`)."""
+        if len(args) == 2:
+            return self.brax_step(*args)
+        state, command, key, noise, params = args
+        return step_command(state, command, params, noise)
 
-    # The functional core, as methods, so a trainer can take any env with this
-    # interface. Numbers come from the ``params`` argument, not ``self.params``.
-    #: Terminal states are absorbing (``step_*`` leaves pose, t, terminal and
-    #: success unchanged), so the trainer need not freeze the env state itself.
-    absorbing = True
-    noise_size = NOISE_SIZE
-    reset_noise_size = RESET_NOISE_SIZE
+    @staticmethod
+    def step_blend(state, weights, key, noise, params: EnvParams):
+        """A step at the ``weights``-mixed (v, w) of the six commands (FQL's blend)."""
+        del key
+        vs, ws = command_velocities(params)
+        return step_velocity(state, jnp.sum(weights * vs, axis=0),
+                             jnp.sum(weights * ws, axis=0), params, noise)
 
+    def payoff(self, state, params: EnvParams):
+        return payoff(state, params, self.max_steps)
+
+    @staticmethod
+    def success(state, params: EnvParams):
+        del params
+        return state.success
+
+    # The functional core, as methods (kept for callers of the first API).
     @staticmethod
     def reset_to(pose, params: EnvParams, noise):
         return reset_to(pose, params, noise)
@@ -350,19 +468,43 @@ class ChaseBall(brax_base.Env):
     def command_velocities(params: EnvParams):
         return command_velocities(params)
 
-    def payoff(self, state, params: EnvParams):
-        return payoff(state, params, self.max_steps)
-
-    #: The paper's two test poses (x cm, y cm, heading rad), alternated by trial.
-    test_poses = PAPER_POSES
-
     @staticmethod
     def random_pose(u, params: EnvParams):
         return random_pose(u, params)
 
+    # -- the brax Env -------------------------------------------------------------
+
+    def start_pose(self, key):
+        """brax ``reset``'s start pose (``start``: None or "paper" -> a test pose)."""
+        if self.start == "random":
+            return random_pose(jax.random.uniform(key, (3,), jnp.float32), self.params)
+        poses = jnp.asarray(PAPER_POSES, jnp.float32)
+        return jnp.where(jax.random.bernoulli(key), poses[1], poses[0])
+
+    def brax_reset(self, rng: jax.Array) -> brax_base.State:
+        k_pose, k_obs, k_next = jax.random.split(rng, 3)
+        noise = jax.random.normal(k_obs, (RESET_NOISE_SIZE,), jnp.float32)
+        es, obs = reset_to(self.start_pose(k_pose), self.params, noise)
+        zero = jnp.zeros((), jnp.float32)
+        return brax_base.State(pipeline_state=es, obs=obs, reward=zero, done=zero,
+                               metrics={"success": zero, "payoff": zero},
+                               info={"rng": k_next})
+
+    def brax_step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+        k_noise, k_next = jax.random.split(state.info["rng"])
+        noise = jax.random.normal(k_noise, (NOISE_SIZE,), jnp.float32)
+        es, obs, reward, terminal = step_command(
+            state.pipeline_state, command_index(action), self.params, noise)
+        info = dict(state.info, rng=k_next)
+        done = terminal | (es.t >= self.max_steps)
+        metrics = dict(state.metrics, success=es.success.astype(jnp.float32),
+                       payoff=jnp.where(done, payoff(es, self.params, self.max_steps), 0.0))
+        return state.replace(pipeline_state=es, obs=obs, reward=reward,
+                             done=terminal.astype(jnp.float32), metrics=metrics, info=info)
+
     @property
     def observation_size(self) -> int:
-        return 3
+        return len(OBS_NAMES)
 
     @property
     def action_size(self) -> int:

@@ -1,50 +1,60 @@
-"""fqjax: accuracy-based fuzzy Q-learning (Gu & Hu), vectorised in JAX.
+"""fqjax: accuracy-based fuzzy Q-learning (Gu & Hu), vectorised in JAX, on any task.
 
-Names are re-exported lazily (PEP 562) so that ``fqjax.deploy`` can be imported
-without JAX. When JAX and brax are installed, importing fqjax also registers the
-``chase_ball`` environment with brax.
+Names are re-exported lazily (PEP 562), so that ``fqjax.deploy`` imports without
+JAX and ``fqjax.core`` (the paper's equations) without any environment. Importing
+fqjax gives JAX one CPU device per core when nobody chose a count and JAX has
+not started yet (:mod:`fqjax.cpu`).
 """
 from __future__ import annotations
 
 import importlib
 import importlib.util
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 _EXPORTS = {
+    # structure, params, environments
     "Config": "fqjax.config",
     "Params": "fqjax.config",
     "MODES": "fqjax.config",
     "default_params": "fqjax.config",
     "validate_params": "fqjax.config",
-    "memberships": "fqjax.fuzzy",
-    "firing_strengths": "fqjax.fuzzy",
-    "rule_strengths": "fqjax.fuzzy",
-    "accuracy": "fqjax.fitness",
-    "update_fitness": "fqjax.fitness",
+    "default_config": "fqjax.partitions",
+    "Environment": "fqjax.env",
+    "make_env": "fqjax.env",
+    # the paper's equations (fqjax.core)
+    "memberships": "fqjax.core.fuzzy",
+    "firing_strengths": "fqjax.core.fuzzy",
+    "rule_strengths": "fqjax.core.fuzzy",
+    "accuracy": "fqjax.core.fitness",
+    "update_fitness": "fqjax.core.fitness",
+    "select_winners": "fqjax.core.ga",
+    # one learner, the population trainer, the greedy test
     "LearnerState": "fqjax.learner",
     "init": "fqjax.learner",
     "run_trial": "fqjax.learner",
-    "select_winners": "fqjax.ga",
     "train": "fqjax.trainer",
     "Result": "fqjax.trainer",
+    "evaluate": "fqjax.trainer",
     "test_fcs": "fqjax.trainer",
     "rollout": "fqjax.greedy",
     "Rollout": "fqjax.greedy",
-    "save_fcs": "fqjax.rules",
-    "rule_table": "fqjax.rules",
-    "population_summary": "fqjax.rules",
-    "sweep": "fqjax.sweeps",
-    "load_sweep": ("fqjax.sweeps", "load"),
-    "parse_sweep": ("fqjax.sweeps", "parse"),
-    "SweepError": "fqjax.sweeps",
-    "read_results": "fqjax.results",
-    "ResultsError": "fqjax.results",
-    "seed_study": ("fqjax.seeds", "study"),
-    "seed_report": ("fqjax.seeds", "report"),
-    "bootstrap_mean_ci": "fqjax.stats",
-    "wilson_ci": "fqjax.stats",
-    "probability_of_improvement": "fqjax.stats",
+    # learned rules
+    "save_fcs": "fqjax.portable.rules",
+    "rule_table": "fqjax.portable.rules",
+    "population_summary": "fqjax.portable.rules",
+    # sweeps and seed studies
+    "sweep": "fqjax.studies.sweeps",
+    "load_sweep": ("fqjax.studies.sweeps", "load"),
+    "parse_sweep": ("fqjax.studies.sweeps", "parse"),
+    "SweepError": "fqjax.studies.sweeps",
+    "read_results": "fqjax.studies.results",
+    "ResultsError": "fqjax.studies.results",
+    "seed_study": ("fqjax.studies.seeds", "study"),
+    "seed_report": ("fqjax.studies.seeds", "report"),
+    "bootstrap_mean_ci": "fqjax.studies.stats",
+    "wilson_ci": "fqjax.studies.stats",
+    "probability_of_improvement": "fqjax.studies.stats",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]
@@ -65,7 +75,8 @@ def __dir__():
 
 
 try:  # a missing (or broken) JAX must not stop `import fqjax.deploy`
-    if importlib.util.find_spec("jax") is not None and importlib.util.find_spec("brax") is not None:
-        import envs as _envs  # noqa: F401  (registers "chase_ball" with brax)
+    if importlib.util.find_spec("jax") is not None:
+        from fqjax import cpu as _cpu
+        _cpu.configure()
 except ImportError:
     pass

@@ -19,9 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs import ChaseBall
 from fqjax import reference
 from fqjax.config import Config, default_params
+from fqjax.env import make_env
+from fqjax.partitions import default_config
 from fqjax.trainer import broadcast_params, prepare
 
 
@@ -37,7 +38,7 @@ def _median_time(fn, repeats):
 
 def trainer_row(n, config, params, env, repeats, devices=None):
     """One block for ``n`` learners: compile time, throughput and memory."""
-    pb = broadcast_params(params, n)
+    pb = broadcast_params(params, n, env)
     ids = np.arange(n, dtype=np.int32)
     keys, state, run_params, (init_all, block_all, _) = prepare(
         jax.random.PRNGKey(0), config, pb, ids, env, devices)
@@ -95,7 +96,7 @@ def numpy_reference_row(config, params, trials=4):
 
 def env_row(n, env, params, repeats):
     """Environment only: n chase-ball robots, random commands, learner axis last."""
-    from envs import chase_ball as cb
+    from fqjax_envs import chase_ball as cb
 
     p = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,)), params.env)
     poses = jnp.broadcast_to(jnp.asarray(cb.PAPER_POSES[0], jnp.float32)[:, None], (3, n))
@@ -162,10 +163,32 @@ def train_row(n, config, params, repeats):
             "live_steps_per_s": live / sec}
 
 
+def env_rows(names, n, repeats, log=print):
+    """Learner-steps/s of one block at ``n`` learners for each named env (its
+    ``default_config``, default params), with the paper's protocol shape."""
+    rows = []
+    for name in names:
+        env = make_env(name)
+        config = default_config(env)
+        params = default_params(config, env)
+        r = trainer_row(n, config, params, env, repeats)
+        r["env"] = name
+        r["rules"] = config.num_rules
+        r["actions"] = config.num_actions
+        r["max_steps"] = env.max_steps
+        rows.append(r)
+        log(f"{name:>16} {r['rules']:>5} rules x {r['actions']} commands, T = {env.max_steps}: "
+            f"compile {r['compile_s']:.2f} s, block {r['block_s']:.3f} s, "
+            f"{r['live_steps_per_s'] / 1e6:.3f} M live learner-steps/s, "
+            f"state {r['state_bytes_per_learner']:.0f} B/learner")
+    return rows
+
+
 def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
-              protocol_learners=10000):
-    config, env = Config(), ChaseBall()
-    params = default_params(config)
+              protocol_learners=10000, envs=()):
+    env = make_env("chase_ball")
+    config = default_config(env)
+    params = default_params(config, env)
     facts = machine_facts()
     log(f"fqjax bench on {facts['cpu']} ({facts['cores']} cores), {facts['devices']} "
         f"{facts['platform']} device(s), jax {facts['jax']}")
@@ -212,8 +235,15 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
         log(f"full paper protocol ({proto['trials']} trials), {protocol_learners} learners, "
             f"fqjax.train end to end: {proto['wall_s']:.1f} s "
             f"({proto['live_steps_per_s'] / 1e6:.2f} M live learner-steps/s)")
-    result = {"machine": facts, "trainer": rows, "train": users, "numpy_reference": ref, "env_only": env_r,
-              "trials_growth": growth, "protocol": proto, "units": __doc__}
+    per_env = []
+    if envs:
+        n_e = 4096 if 4096 in sizes else max(sizes)
+        log(f"\nper environment ({n_e} learners, one block of {config.trials_per_block} trials):")
+        per_env = env_rows(["chase_ball", *[e for e in envs if e != "chase_ball"]], n_e,
+                           repeats, log)
+    result = {"machine": facts, "trainer": rows, "train": users, "numpy_reference": ref,
+              "env_only": env_r, "trials_growth": growth, "protocol": proto, "envs": per_env,
+              "units": __doc__}
     if out:
         from fqjax.io import write_json
         write_json(out, result)

@@ -12,17 +12,18 @@ import numpy as np
 
 def _parse_set(items, params):
     """Applies ``--set name=value`` (``env.name`` for environment numbers)."""
-    from fqjax.seeds import parse_assignments
+    from fqjax.studies.seeds import parse_assignments
     for name, value in parse_assignments(items, "--set").items():
         target, field = (params.env, name[4:]) if name.startswith("env.") else (params, name)
         names = {f.name for f in dataclasses.fields(target)} - {"env"}
         if field not in names:
             raise ValueError(f"--set: unknown parameter {name!r}; known: "
                              f"{sorted(names)} (environment numbers as env.NAME)")
-        if (field == "camera") != isinstance(value, bool) or isinstance(value, str):
+        want_bool = target is params.env and np.asarray(getattr(target, field)).dtype == bool
+        if want_bool != isinstance(value, bool) or isinstance(value, str):
             raise ValueError(f"--set {name}: {value!r} is not a "
-                             f"{'bool' if field == 'camera' else 'number'}")
-        number = value if field == "camera" else float(value)
+                             f"{'bool' if want_bool else 'number'}")
+        number = value if want_bool else float(value)
         if target is params.env:
             params = params.replace(env=params.env.replace(**{field: number}))
         else:
@@ -30,23 +31,40 @@ def _parse_set(items, params):
     return params
 
 
+def _start_label(env, i):
+    """A test start's name: chase-ball's poses by their numbers, else its index."""
+    poses = getattr(env, "test_poses", None)
+    if poses is not None:
+        x, y, h = poses[i]
+        return f"pose {'AB'[i] if i < 2 else i} ({x:g}, {y:g}, {np.degrees(h):+.0f} deg)"
+    return f"test start {i + 1}"
+
+
 def _train(args) -> int:
     import jax
 
-    from fqjax import io, stats
-    from fqjax.config import Config, default_params
-    from fqjax.greedy import play
-    from fqjax.trainer import test_fcs, train
+    from fqjax import io
+    from fqjax.config import default_params
+    from fqjax.env import make_env, spec
+    from fqjax.greedy import test_run
+    from fqjax.partitions import default_config
+    from fqjax.studies import stats
+    from fqjax.trainer import evaluate, train
 
-    config = Config(selection=args.selection, blocks=args.blocks,
-                    trials_per_block=args.trials_per_block, best=args.best)
-    params = default_params(config)
+    env = make_env(args.env)
+    config = default_config(env, selection=args.selection, blocks=args.blocks,
+                            trials_per_block=args.trials_per_block, best=args.best)
+    params = default_params(config, env)
     if args.no_camera:
+        if not hasattr(params.env, "camera"):
+            raise ValueError(f"--no-camera is a chase-ball option; {env.name} has no camera")
         params = params.replace(env=params.env.replace(camera=False))
     params = _parse_set(args.set, params)
     out = Path(args.out)
-    print(f"fqjax train: {args.learners} learners, seed {args.seed}, selection={config.selection}, "
-          f"camera={'on' if bool(params.env.camera) else 'off'}, {config.blocks} blocks x "
+    camera = (f", camera={'on' if bool(params.env.camera) else 'off'}"
+              if hasattr(params.env, "camera") else "")
+    print(f"fqjax train: {env.name}, {args.learners} learners, seed {args.seed}, "
+          f"selection={config.selection}{camera}, {config.blocks} blocks x "
           f"{config.trials_per_block} trials -> {out}/", flush=True)
 
     try:
@@ -64,18 +82,23 @@ def _train(args) -> int:
             print(f"block {block + 1}/{config.blocks}: {msg}", file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
-    result = train(args.seed, config, params, args.learners, callback=progress)
+    result = train(args.seed, config, params, args.learners, env=env, callback=progress)
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    test_pay, test_suc = test_fcs(result)
+    t1 = time.perf_counter()
+    test_pay, test_suc = evaluate(result)
+    test_s = time.perf_counter() - t1
 
+    t2 = time.perf_counter()
     block_pay = stats.bootstrap_mean_ci(result.block_mean("payoff"))
     block_suc = stats.bootstrap_mean_ci(result.block_mean("success"))
     trial_pay = stats.bootstrap_mean_ci(result.payoff)
     both = test_suc.all(axis=1)
     both_ci = stats.wilson_ci(both.sum(), both.size)
-    pose_ci = [stats.wilson_ci(test_suc[:, i].sum(), both.size) for i in range(2)]
+    start_ci = [stats.wilson_ci(test_suc[:, i].sum(), both.size)
+                for i in range(test_suc.shape[1])]
+    stats_s = time.perf_counter() - t2
 
     print("\nblock  mean payoff [95% CI]     success rate [95% CI]")
     for b in range(config.blocks):
@@ -83,13 +106,18 @@ def _train(args) -> int:
               f"     {block_suc[0][b]:.3f} [{block_suc[1][b]:.3f}, {block_suc[2][b]:.3f}]")
     steps = int(result.steps.sum())
     print("\ngreedy test of each learner's best FCS of the last block (noise on):")
-    for i, name in enumerate(("pose A (50, 110, -30 deg)", "pose B (30, 140, 40 deg)")):
-        r, lo, hi = pose_ci[i]
-        print(f"  behind the ball from {name}: {r:.3f} [{lo:.3f}, {hi:.3f}]")
-    print(f"  behind the ball from BOTH poses: {both_ci[0]:.3f} [{both_ci[1]:.3f}, "
+    if len(start_ci) <= 4:
+        for i, (r, lo, hi) in enumerate(start_ci):
+            print(f"  success from {_start_label(env, i)}: {r:.3f} [{lo:.3f}, {hi:.3f}]")
+    else:
+        rates = [c[0] for c in start_ci]
+        print(f"  success per test start ({len(rates)} random starts): mean {np.mean(rates):.3f}, "
+              f"min {min(rates):.3f}, max {max(rates):.3f}")
+    what = "BOTH poses" if len(start_ci) == 2 else f"ALL {len(start_ci)} test starts"
+    print(f"  success from {what}: {both_ci[0]:.3f} [{both_ci[1]:.3f}, "
           f"{both_ci[2]:.3f}] of {both.size} learners")
     print(f"\n{steps:,} live learner-steps in {wall:.1f} s ({steps / wall:,.0f} per s, "
-          f"compile included)")
+          f"compile included); greedy test {test_s:.1f} s, statistics {stats_s:.1f} s")
 
     # Numbers behind the figures, then the figures.
     io.write_csv(out / "blocks.csv",
@@ -100,14 +128,14 @@ def _train(args) -> int:
     io.write_csv(out / "trials.csv", ["trial", "payoff", "payoff_lo", "payoff_hi"],
                  [[t + 1, *(float(s[t]) for s in trial_pay)] for t in range(config.num_trials)])
     summary = {
-        "learners": args.learners, "seed": args.seed, "config": dataclasses.asdict(config),
+        "learners": args.learners, "seed": args.seed, "env": spec(env),
+        "config": dataclasses.asdict(config),
         "params": jax.tree.map(lambda x: np.asarray(x).tolist(), dataclasses.asdict(params)),
-        "test_success_both": {"rate": both_ci[0], "ci95": both_ci[1:]},
-        "test_success_pose_a": {"rate": pose_ci[0][0], "ci95": pose_ci[0][1:]},
-        "test_success_pose_b": {"rate": pose_ci[1][0], "ci95": pose_ci[1][1:]},
+        "test_success_all": {"rate": both_ci[0], "ci95": both_ci[1:]},
+        "test_success_per_start": [{"rate": c[0], "ci95": c[1:]} for c in start_ci],
         "final_block_payoff": {"mean": float(block_pay[0][-1]),
                                "ci95": [float(block_pay[1][-1]), float(block_pay[2][-1])]},
-        "wall_s": wall, "live_learner_steps": steps,
+        "wall_s": wall, "test_s": test_s, "stats_s": stats_s, "live_learner_steps": steps,
     }
     io.write_json(out / "summary.json", summary)
     with io.atomic_path(out / "result.npz") as tmp:
@@ -115,12 +143,13 @@ def _train(args) -> int:
             np.savez_compressed(f, payoff=result.payoff, success=result.success,
                                 steps=result.steps, best_fcs=result.best_fcs,
                                 test_payoff=test_pay, test_success=test_suc)
-    from fqjax import rules
+    from fqjax.portable import rules
     rep = _representative(test_pay, test_suc)
     rules.save_fcs(out / "fcs.json", result, rep)
-    counts = rules.population_summary(result.best_fcs)
-    table = rules.rule_table(rules.deploy.load(out / "fcs.json"))
-    io.write_csv(out / "rules_population.csv", ["rule", "if", *rules.deploy.COMMANDS],
+    counts = rules.population_summary(result.best_fcs, config.num_actions)
+    fcs = rules.deploy.load(out / "fcs.json")
+    table = rules.rule_table(fcs)
+    io.write_csv(out / "rules_population.csv", ["rule", "if", *env.command_names],
                  [[m, f'"{table[m]["if"]}"', *counts[m].tolist()] for m in range(len(counts))])
     written = ["blocks.csv", "trials.csv", "summary.json", "result.npz", "fcs.json",
                "rules_population.csv"]
@@ -128,24 +157,39 @@ def _train(args) -> int:
         from fqjax import plots
         plots.learning_curve(out / "learning_curve.png", trial_pay, block_pay,
                              config.trials_per_block,
-                             title=f"{config.selection}, {args.learners} learners (mean, 95% CI)")
+                             title=f"{env.name}, {config.selection}, {args.learners} learners "
+                                   "(mean, 95% CI)")
         i = rep
-        key = jax.random.fold_in(result.learner_key(i), 2)
-        rolls = [jax.device_get(play(jax.random.fold_in(key, j), result.best_fcs[i],
-                                     np.asarray(pose, np.float32), params, config,
-                                     _default_env()))
-                 for j, pose in enumerate(_default_env().test_poses)]
-        plots.trajectories(out / "trajectories.png", rolls, params.env, ["pose A", "pose B"],
-                           title=f"best FCS of learner {i} (representative), greedy test")
-        fcs = rules.deploy.load(out / "fcs.json")
+        p_i = jax.tree.map(lambda x: np.asarray(x)[i], result.params)
+        n_show = min(env.num_test_starts, 3)
+        rolls = [jax.device_get(jax.jit(test_run, static_argnums=(2, 4, 5))(
+            _test_key(result, i, j), result.best_fcs[i], j, p_i, config, env))
+            for j in range(n_show)]
+        labels = [_start_label(env, j) for j in range(n_show)]
+        if hasattr(env, "test_poses"):
+            plots.trajectories(out / "trajectories.png", rolls, p_i.env, labels,
+                               title=f"best FCS of learner {i} (representative), greedy test")
+            written.append("trajectories.png")
+        else:
+            plots.observation_traces(out / "observations.png", rolls, env.obs_names, labels,
+                                     title=f"best FCS of learner {i} (representative), "
+                                           "greedy test runs")
+            written.append("observations.png")
         plots.membership_functions(out / "memberships.png", fcs)
         plots.policy_map(out / "policy.png", fcs,
-                         title=f"best FCS of learner {i}: command over (distance, ball angle)")
-        written += ["learning_curve.png", "trajectories.png", "memberships.png", "policy.png"]
+                         title=f"best FCS of learner {i}: command over "
+                               f"({fcs.inputs[0]}, {fcs.inputs[min(1, len(fcs.inputs) - 1)]})")
+        written += ["learning_curve.png", "memberships.png", "policy.png"]
     except ImportError as err:
         print(f"(no plots: {err})")
     print(f"wrote {', '.join(written)} to {out}/")
     return 0
+
+
+def _test_key(result, i, run):
+    """The key of learner i's greedy-test run ``run`` (as ``fqjax.evaluate``)."""
+    from fqjax import keys
+    return keys.test_key(result.learner_key(i), run)
 
 
 def _distributed(args):
@@ -167,7 +211,7 @@ def _distributed(args):
 def _run_sweep(spec, out, what):
     """Runs a parsed sweep with a progress bar; returns the results path (None when
     other processes of a multi-host run still hold chunks)."""
-    from fqjax import sweeps
+    from fqjax.studies import sweeps
     total = len(spec.configs) * spec.seeds
     print(f"{what}: {len(spec.configs)} configuration(s) x {spec.seeds} seeds "
           f"= {total:,} learners -> {out}/", flush=True)
@@ -198,7 +242,7 @@ def _run_sweep(spec, out, what):
 
 
 def _sweep(args) -> int:
-    from fqjax import sweeps
+    from fqjax.studies import sweeps
     spec = sweeps.load(args.file)
     _distributed(args)
     path = _run_sweep(spec, args.out, f"fqjax sweep {args.file}")
@@ -210,12 +254,13 @@ def _sweep(args) -> int:
 
 
 def _seeds(args) -> int:
-    from fqjax import io, seeds
+    from fqjax import io
+    from fqjax.studies import seeds
     set_kw = seeds.parse_assignments(args.set, "--set")
     if args.selection:
         set_kw["selection"] = args.selection
     vs_kw = seeds.parse_assignments(args.vs, "--vs")
-    spec = seeds.study(args.learners, args.seed, args.chunk, set_kw, vs_kw)
+    spec = seeds.study(args.learners, args.seed, args.chunk, set_kw, vs_kw, env=args.env)
     _distributed(args)
     if _run_sweep(spec, args.out, "fqjax seeds") is None:
         return 0
@@ -225,7 +270,7 @@ def _seeds(args) -> int:
     written = ["report.json"]
     if not args.no_plots:
         try:
-            from fqjax.sweep_plots import plot
+            from fqjax.studies.plots import plot
             written += [str(p.relative_to(args.out)) for p in plot(args.out)]
         except ImportError as err:
             print(f"(no plots: {err})")
@@ -234,25 +279,20 @@ def _seeds(args) -> int:
 
 
 def _plot(args) -> int:
-    from fqjax.sweep_plots import plot
+    from fqjax.studies.plots import plot
     for p in plot(args.dir, args.format):
         print(p)
     return 0
 
 
 def _rules(args) -> int:
-    from fqjax import deploy, rules
+    from fqjax.portable import deploy, rules
     fcs = deploy.load(args.file)
     if args.format == "fll":
         print(rules.to_fll(fcs), end="")
     else:
         print(rules.format_table(rules.rule_table(fcs, args.sort), args.format), end="")
     return 0
-
-
-def _default_env():
-    from envs import ChaseBall
-    return ChaseBall()
 
 
 def _representative(test_pay, test_suc):
@@ -265,24 +305,13 @@ def _representative(test_pay, test_suc):
     return int(ok[np.argsort(mean[ok])[ok.size // 2]])
 
 
-def use_all_cores():
-    """On a CPU, give JAX one device per core (set before JAX starts): the trainer
-    splits learners across devices, which runs faster than one device using
-    XLA's own threading. An ``XLA_FLAGS`` that already sets a count wins; JAX
-    reads the flag when it first starts a backend, after ``import jax``."""
-    import os
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores or 1}"
-
-
 def main(argv=None) -> int:
-    use_all_cores()
-    from fqjax.config import MODES
+    from fqjax.config import MODES  # importing fqjax gives JAX one CPU device per core
     parser = argparse.ArgumentParser(prog="fqjax", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train the paper's chase-ball experiment")
+    t.add_argument("--env", default="chase_ball",
+                   help="the task: chase_ball (default) or a gymnax id, e.g. CartPole-v1")
     t.add_argument("--learners", type=int, default=1000, help="independent learners (1000)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs/train", help="output folder (runs/train)")
@@ -294,6 +323,9 @@ def main(argv=None) -> int:
     t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a param, e.g. --set nu=50 --set env.fov=0.6")
     b = sub.add_parser("bench", help="throughput, compile time and memory of the trainer")
+    b.add_argument("--env", action="append", default=None, metavar="NAME",
+                   help="also measure these envs (learner-steps/s at 4096 learners); "
+                        "repeatable, e.g. --env CartPole-v1")
     b.add_argument("--sizes", default="1,16,256,1024,4096,16384,65536",
                    help="learner counts, comma-separated")
     b.add_argument("--repeats", type=int, default=5)
@@ -305,6 +337,7 @@ def main(argv=None) -> int:
     sw.add_argument("--out", required=True, help="results folder (resumed if it exists)")
     s = sub.add_parser("seeds", help="a seed study of the paper protocol (resumable); "
                        "--vs compares a second configuration")
+    s.add_argument("--env", default="chase_ball", help="the task (chase_ball or a gymnax id)")
     s.add_argument("--learners", type=int, default=1000, help="learners per configuration")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--chunk", type=int, default=2048, help="learners per chunk (2048)")
@@ -332,15 +365,15 @@ def main(argv=None) -> int:
                    help="fll: the controller in the fuzzylite language")
     args = parser.parse_args(argv)
     if args.command in ("sweep", "seeds", "plot"):
-        from fqjax.results import ResultsError
-        from fqjax.sweeps import SweepError
+        from fqjax.studies.results import ResultsError
+        from fqjax.studies.sweeps import SweepError
         try:
             return {"sweep": _sweep, "seeds": _seeds, "plot": _plot}[args.command](args)
         except (SweepError, ResultsError) as err:
             print(f"fqjax: error: {err}", file=sys.stderr)
             return 2
     if args.command == "rules":
-        from fqjax.deploy import FCSFileError
+        from fqjax.portable.deploy import FCSFileError
         try:
             return _rules(args)
         except (FCSFileError, ValueError) as err:
@@ -349,7 +382,7 @@ def main(argv=None) -> int:
     if args.command == "bench":
         from fqjax.bench import run_bench
         run_bench([int(x) for x in args.sizes.split(",")], args.repeats, out=args.out,
-                  protocol_learners=args.protocol_learners)
+                  protocol_learners=args.protocol_learners, envs=args.env or ())
         return 0
     try:
         if args.learners < 1:

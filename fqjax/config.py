@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 from flax import struct
 
-from envs.chase_ball import NUM_COMMANDS, EnvParams
-
 _DEG20 = math.radians(20.0)
+#: The largest rule grid a Config may have (3 sets on each of 8 inputs = 6561).
+MAX_RULES = 6561
 
 #: Allowed values of every mode field of Config (the first is the default).
 MODES: dict[str, tuple[str, ...]] = {
@@ -40,10 +40,15 @@ MODES: dict[str, tuple[str, ...]] = {
 class Config:
     """Static structure of an ABFQL learner and of the training protocol.
 
+    The defaults are the paper's chase-ball FCS (3 inputs x 3 sets, 6 commands);
+    :func:`fqjax.default_config` builds one for any environment.
+
     Attributes:
-      centers: per input (d, theta_b, theta_g), the peak points of its fuzzy sets,
-        ascending (cm, rad). Sets are named in ascending order (NEAR/MEDIUM/FAR;
-        RIGHT/AHEAD/LEFT). Rule m of the grid is 9 i_d + 3 i_b + i_g (row-major).
+      centers: per input, the peak points of its fuzzy sets, ascending (the
+        env's units; chase-ball: d cm, theta_b rad, theta_g rad, sets named
+        NEAR/MEDIUM/FAR and RIGHT/AHEAD/LEFT). The rules are the full grid,
+        row-major over inputs (3 x 3 x 3: rule m = 9 i_d + 3 i_b + i_g).
+      num_actions: the number of commands (the env's ``command_names``).
       membership: ``triangle`` (strong partition with shoulders, SPEC §1),
         ``trapezoid`` (strong, with plateaus of width ``plateau`` of each gap), or
         ``gaussian`` (normalised per input, so still a strong partition).
@@ -63,13 +68,16 @@ class Config:
       fitness_update: ``plain`` Eq. 10 or ``weighted`` (chi scaled by phi_m).
       best: best FCS of the last block by its trial ``payoff`` (ties to the
         latest), or ``retest`` the block's FCSs greedily from both poses.
-      start: trial start poses: the paper's two test poses alternating, or random.
+      start: trial start states: ``paper`` cycles through the env's test starts
+        (chase-ball: the paper's two poses alternating), ``random`` draws each
+        from the env's ``random_start``.
       trials_per_block, blocks: the protocol (the paper: 10 and 30).
       plateau: trapezoid plateau, as a fraction of each gap between centres.
     """
 
     centers: tuple[tuple[float, ...], ...] = (
         (20.0, 60.0, 120.0), (-_DEG20, 0.0, _DEG20), (-_DEG20, 0.0, _DEG20))
+    num_actions: int = 6
     membership: str = "triangle"
     tnorm: str = "product"
     inference: str = "vote"
@@ -96,9 +104,8 @@ class Config:
         except (TypeError, ValueError):
             raise ValueError(f"Config.centers must be a sequence of sequences of numbers, "
                              f"got {self.centers!r}") from None
-        if len(centers) != 3:
-            raise ValueError(f"Config.centers needs one row per input (3: d, theta_b, "
-                             f"theta_g), got {len(centers)} rows")
+        if not centers:
+            raise ValueError("Config.centers needs one row per input, got none")
         for i, row in enumerate(centers):
             if len(row) < 2:
                 raise ValueError(f"Config.centers[{i}] needs at least 2 sets, got {row}")
@@ -107,10 +114,17 @@ class Config:
             if any(b <= a for a, b in zip(row, row[1:])):
                 raise ValueError(f"Config.centers[{i}] must be strictly ascending, got {row}")
         object.__setattr__(self, "centers", centers)
-        for name in ("trials_per_block", "blocks"):
+        if math.prod(len(row) for row in centers) > MAX_RULES:
+            raise ValueError(f"Config.centers give {math.prod(len(r) for r in centers):,} "
+                             f"rules (the full grid); at most {MAX_RULES:,} are supported: "
+                             "use fewer sets per input")
+        for name in ("trials_per_block", "blocks", "num_actions"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"Config.{name} must be a positive int, got {value!r}")
+        if self.num_actions > 255:
+            raise ValueError(f"Config.num_actions must be at most 255 (winners are stored "
+                             f"as u8), got {self.num_actions}")
         if not (isinstance(self.plateau, (int, float)) and 0.0 <= self.plateau < 0.5):
             raise ValueError(f"Config.plateau must be in [0, 0.5), got {self.plateau!r}")
         if self.credit == "action_set" and self.inference == "blend":
@@ -122,8 +136,8 @@ class Config:
         return math.prod(len(c) for c in self.centers)
 
     @property
-    def num_actions(self) -> int:
-        return NUM_COMMANDS
+    def num_inputs(self) -> int:
+        return len(self.centers)
 
     @property
     def num_trials(self) -> int:
@@ -163,20 +177,22 @@ class Params:
     q_init: Any = 0.0
     phi_min: Any = 0.0
     q_max: Any = 100.0
-    env: EnvParams = dataclasses.field(default_factory=EnvParams)
+    env: Any = None
 
 
 def default_params(config: Config | None = None, env=None) -> Params:
-    """The default (unbatched) params; environment numbers from ``env.params`` if given.
+    """The default (unbatched) params, with ``env``'s numbers (``env.params``) as
+    ``params.env`` (chase-ball's when ``env`` is None; an env object, or a name for
+    :func:`fqjax.make_env`).
 
-    ``f_init`` is 0.5 eta (SPEC §9).
+    ``f_init`` is 0.5 (= 0.5 eta at the default eta = 1; it does not follow eta).
     """
     del config  # the defaults do not depend on the structure today
-    env_params = getattr(env, "params", None)
-    return Params() if env_params is None else Params(env=env_params)
+    from fqjax.env import resolve
+    return Params(env=resolve(env).params)
 
 
-# (low, high, low_open, high_open) of every learner field; env fields below.
+# (low, high, low_open, high_open) of every learner field (env fields: env.check_params).
 _RANGES = {
     "alpha": (0.0, 1.0, True, False), "beta": (0.0, 1.0, True, False),
     "gamma": (0.0, 1.0, False, False), "lambda_": (0.0, 1.0, False, False),
@@ -187,16 +203,6 @@ _RANGES = {
     "q_init": (-math.inf, math.inf, True, True), "phi_min": (0.0, 1.0, False, True),
     "q_max": (0.0, math.inf, True, True),
 }
-_ENV_RANGES = {
-    "field_width": (0.0, math.inf, True, True), "field_height": (0.0, math.inf, True, True),
-    "dt": (0.0, math.inf, True, True), "d_near": (0.0, math.inf, True, True),
-    "fov": (0.0, math.pi, True, False),
-}
-_NONNEG = ("v_forward", "v_diagonal", "w_diagonal", "w_turn", "motion_noise",
-           "heading_noise", "sense_noise_d", "sense_noise_angle", "memory_noise_growth",
-           "behind_ball_angle", "behind_goal_angle", "behind_offset", "success_bonus")
-for _name in _NONNEG:
-    _ENV_RANGES[_name] = (0.0, math.inf, False, True)
 
 
 def _check_range(path, value, rng):
@@ -212,43 +218,81 @@ def _check_range(path, value, rng):
         raise ValueError(f"params.{path} = {v!r} is outside its range {allowed}")
 
 
-def validate_params(params: Params, num_learners: int | None = None) -> dict[str, bool]:
-    """Checks every leaf on the host; returns {path: batched?}.
+def _check_leaf(path, leaf, num_learners, want_bool=None):
+    """A leaf is a number (or a bool where ``want_bool``) that is finite, scalar or
+    of shape (num_learners,); returns (value, batched?)."""
+    try:
+        value = np.asarray(leaf)
+    except Exception as err:  # e.g. a tracer
+        raise TypeError(f"params.{path} must be a number or array, got {leaf!r}") from err
+    if value.dtype == object or not (np.issubdtype(value.dtype, np.number)
+                                     or value.dtype == bool):
+        raise TypeError(f"params.{path} must be numeric, got {leaf!r}")
+    if want_bool is True and value.dtype != bool:
+        raise TypeError(f"params.{path} must be a bool (True/False), got {leaf!r}")
+    if want_bool is False and value.dtype == bool:
+        raise TypeError(f"params.{path} must be a number, got the bool {leaf!r}")
+    if value.ndim > 1 or (value.ndim == 1 and num_learners is not None
+                          and value.shape[0] != num_learners):
+        raise ValueError(f"params.{path} must be a scalar or have shape "
+                         f"({num_learners},), got shape {value.shape}")
+    if value.dtype != bool and not np.all(np.isfinite(value)):
+        v = value[~np.isfinite(value)].flat[0].item() if value.ndim else value.item()
+        raise ValueError(f"params.{path} = {v!r} is not finite")
+    return value, value.ndim == 1
+
+
+def env_leaves(tree, prefix="env"):
+    """[(path, leaf)] of an env params pytree (``env.fov``, ...), in tree order."""
+    import jax
+    flat, _ = jax.tree_util.tree_flatten_with_path(tree)
+    out = []
+    for path, leaf in flat:
+        name = ".".join(str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k))))
+                        for k in path)
+        out.append((f"{prefix}.{name}" if name else prefix, leaf))
+    return out
+
+
+def validate_params(params: Params, num_learners: int | None = None, env=None) -> dict[str, bool]:
+    """Checks every leaf on the host, before anything compiles; returns {path: batched?}.
 
     A leaf is a scalar (shared by all learners) or has shape ``(num_learners,)``.
-    Raises ValueError naming the field and the bad value.
+    Learner fields are checked against their ranges; every environment leaf must be
+    a finite number, or a bool where ``env``'s default is a bool (a number is never
+    read as a bool, nor a bool as a number), and then passes ``env.check_params``
+    (``env``: the environment, default chase-ball; ``params.env = None`` means
+    ``env.params``). Raises ValueError/TypeError naming the field and the value.
     """
     if not isinstance(params, Params):
         raise TypeError(f"params must be fqjax.Params, got {type(params).__name__}")
-    if not isinstance(params.env, EnvParams):
-        raise TypeError(f"params.env must be envs.EnvParams, got {type(params.env).__name__}")
     batched = {}
-    leaves = [(f.name, getattr(params, f.name), _RANGES.get(f.name))
-              for f in dataclasses.fields(params) if f.name != "env"]
-    leaves += [(f"env.{f.name}", getattr(params.env, f.name), _ENV_RANGES.get(f.name))
-               for f in dataclasses.fields(params.env)]
-    for path, leaf, rng in leaves:
-        try:
-            value = np.asarray(leaf)
-        except Exception as err:  # e.g. a tracer
-            raise TypeError(f"params.{path} must be a number or array, got {leaf!r}") from err
-        if value.dtype == object or not (np.issubdtype(value.dtype, np.number)
-                                         or value.dtype == bool):
-            raise TypeError(f"params.{path} must be numeric, got {leaf!r}")
-        if value.ndim > 1 or (value.ndim == 1 and num_learners is not None
-                              and value.shape[0] != num_learners):
-            raise ValueError(f"params.{path} must be a scalar or have shape "
-                             f"({num_learners},), got shape {value.shape}")
-        if value.dtype != bool and not np.all(np.isfinite(value)):
-            v = value[~np.isfinite(value)].flat[0].item() if value.ndim else value.item()
-            raise ValueError(f"params.{path} = {v!r} is not finite")
-        if rng is not None:
-            _check_range(path, value.astype(np.float64), rng)
-        batched[path] = value.ndim == 1
+    for f in dataclasses.fields(params):
+        if f.name == "env":
+            continue
+        value, batched[f.name] = _check_leaf(f.name, getattr(params, f.name), num_learners,
+                                             want_bool=False)
+        _check_range(f.name, value.astype(np.float64), _RANGES[f.name])
     q_init, q_max = np.broadcast_arrays(np.asarray(params.q_init, np.float64),
                                         np.asarray(params.q_max, np.float64))
     outside = np.abs(q_init) > q_max
     if np.any(outside):
         raise ValueError(f"params.q_init = {q_init[outside].flat[0].item()!r} is outside "
                          "[-q_max, q_max] (the q guard)")
+    if env is None and params.env is None:
+        return batched
+    from fqjax.env import resolve
+    env = resolve(env)
+    env_params = env.params if params.env is None else params.env
+    import jax
+    want, got = jax.tree.structure(env.params), jax.tree.structure(env_params)
+    if want != got:
+        raise TypeError(f"params.env must have the structure of {type(env).__name__}'s "
+                        f"params ({type(env.params).__name__}), got "
+                        f"{type(env_params).__name__}")
+    defaults = dict(env_leaves(env.params))
+    for path, leaf in env_leaves(env_params):
+        is_bool = np.asarray(defaults[path]).dtype == bool
+        _, batched[path] = _check_leaf(path, leaf, num_learners, want_bool=is_bool)
+    env.check_params(env_params)
     return batched

@@ -1,65 +1,103 @@
-"""Greedy test of one FCS from a start pose (the paper's Fig. 6), no learning."""
+"""Greedy test of an FCS (the paper's Fig. 6): fixed winners, no learning.
+
+``play`` runs one FCS from one start state (written for one learner); ``rollout``
+is its user-facing form. :func:`fqjax.evaluate` (in :mod:`fqjax.trainer`) runs the
+test for a whole population, chunked and sharded like training.
+"""
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from fqjax.config import Config, Params, default_params
-from fqjax.fcs import one_hot
-from fqjax.fuzzy import firing_strengths
-from fqjax.learner import _act
+from fqjax import keys
+from fqjax.config import Config, Params
+from fqjax.core import rng
+from fqjax.core.fcs import one_hot
+from fqjax.core.fuzzy import firing_strengths
+from fqjax.learner import _act, _normals, as_raw_key, step_noise
 
 
 class Rollout(NamedTuple):
-    poses: jax.Array     # f32[max_steps + 1, 3] robot x, y (cm), heading (rad)
-    obs: jax.Array       # f32[max_steps + 1, 3] the learner's (noisy) inputs
+    states: Any          # the env's state after reset and after each step [max_steps + 1, ...]
+    obs: jax.Array       # f32[max_steps + 1, inputs] the learner's (noisy) inputs
     commands: jax.Array  # i32[max_steps]  command index (-1 for blend)
     alive: jax.Array     # bool[max_steps] the step was taken (before termination)
     payoff: jax.Array    # f32[]
     success: jax.Array   # bool[]
     steps: jax.Array     # i32[]
 
+    @property
+    def poses(self):
+        """Chase-ball: the robot's x, y (cm), heading (rad) per step, f32[T + 1, 3]."""
+        return self.states.pose
 
-def play(key, winners, pose, params: Params, config: Config, env) -> Rollout:
-    """Runs the FCS ``winners`` i32[rules] greedily (fixed winners) from ``pose``."""
-    k_reset, k_noise = jax.random.split(key)
+
+def play(key, winners, start, params: Params, config: Config, env) -> Rollout:
+    """Runs the FCS ``winners`` i32[rules] greedily (fixed winners) from ``start``.
+
+    ``key`` is the run's key: ``split(key) = (k_reset, k_noise)`` feed the env's
+    reset and steps as in a training trial (:mod:`fqjax.keys`).
+    """
+    k_reset, k_noise = rng.split(as_raw_key(key), 2)
     winners = jnp.asarray(winners, jnp.int32)
     onehot = one_hot(winners, config.num_actions)
-    es0, obs0 = env.reset_to(pose, params.env, jax.random.normal(
-        k_reset, (env.reset_noise_size,), jnp.float32))
-    noise = jax.random.normal(k_noise, (env.max_steps, env.noise_size), jnp.float32)
+    es0, obs0 = env.reset(start, k_reset, _normals(k_reset, getattr(env, "reset_noise_size", 0)),
+                          params.env)
+    obs0 = jnp.asarray(obs0, jnp.float32)
 
-    def body(carry, noise_t):
-        es, obs, done = carry
+    def body(carry, t):
+        es, obs, done, steps = carry
         phi = firing_strengths(obs, config)
         a, (es1, obs1, _, terminal) = _act(phi, winners, onehot, env, es, params.env,
-                                           noise_t, config)
+                                           keys.step_key(k_noise, t),
+                                           step_noise(k_noise, t, env), config)
         es1 = jax.tree.map(lambda o, n: jnp.where(done, o, n), es, es1)
         obs1 = jnp.where(done, obs, obs1)
-        return (es1, obs1, done | terminal), (es1.pose, obs1, a, ~done)
+        return (es1, obs1, done | terminal, steps + (~done).astype(jnp.int32)), (es1, obs1, a, ~done)
 
-    (es, _, _), (poses, obs, commands, alive) = jax.lax.scan(
-        body, (es0, obs0, jnp.zeros((), bool)), noise)
-    return Rollout(poses=jnp.concatenate([es0.pose[None], poses]),
-                   obs=jnp.concatenate([obs0[None], obs]), commands=commands, alive=alive,
-                   payoff=env.payoff(es, params.env), success=es.success, steps=es.t)
+    (es, _, _, steps), (states, obs, commands, alive) = jax.lax.scan(
+        body, (es0, obs0, jnp.zeros((), bool), jnp.zeros((), jnp.int32)),
+        jnp.arange(env.max_steps))
+    states = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), es0, states)
+    return Rollout(states=states, obs=jnp.concatenate([obs0[None], obs]), commands=commands,
+                   alive=alive, payoff=env.payoff(es, params.env),
+                   success=jnp.asarray(env.success(es, params.env), bool), steps=steps)
 
 
-def rollout(env, fcs, pose, *, key=None, params: Params | None = None,
-            config: Config | None = None) -> Rollout:
-    """Greedy test of one FCS (winners ``i32[rules]``) from ``pose`` (x cm, y cm, rad).
+def test_run(key, winners, index, params: Params, config: Config, env) -> Rollout:
+    """Greedy-test run ``index`` of an FCS: from the env's test start ``index``
+    (``env.test_start(index, fold_in(key, TAG_START), ...)``), with run key ``key``."""
+    start = env.test_start(index, keys.start_key(as_raw_key(key)), params.env)
+    return play(key, winners, start, params, config, env)
 
-    Noise is on (set ``params.env`` noise fields to 0 for a noiseless test). The
-    default key is ``PRNGKey(0)``; the trainer tests a learner with
-    ``fold_in(learner_key, TAG_TEST)``.
+
+def rollout(env, fcs, start=None, *, key=None, params: Params | None = None,
+            config: Config | None = None, index: int = 0) -> Rollout:
+    """Greedy test of one FCS (winners ``i32[rules]``) of ``env``, noise on.
+
+    ``start``: a start state of the env (chase-ball: a pose ``(x cm, y cm, rad)``);
+    None uses the env's test start ``index``. ``params`` and ``config`` default to
+    the env's (:func:`fqjax.default_params`, :func:`fqjax.default_config`); pass a
+    :class:`fqjax.Result`'s to replay its learners. The default key is
+    ``PRNGKey(0)``; the trainer tests learner i with ``fqjax.keys.test_key``.
     """
-    config = Config() if config is None else config
-    params = default_params(config) if params is None else params
-    key = jax.random.PRNGKey(0) if key is None else key
+    from fqjax.env import resolve
+    from fqjax.partitions import default_config
+    env = resolve(env)
+    config = default_config(env) if config is None else config
+    if params is None:
+        from fqjax.config import default_params
+        params = default_params(config, env)
+    elif params.env is None:
+        params = params.replace(env=env.params)
+    key = jax.random.PRNGKey(0) if key is None else as_raw_key(key)
     fcs = jnp.asarray(fcs)
     if fcs.shape != (config.num_rules,):
         raise ValueError(f"fcs must have shape ({config.num_rules},), got {fcs.shape}")
-    return jax.jit(play, static_argnums=(4, 5))(key, fcs, jnp.asarray(pose, jnp.float32),
-                                                params, config, env)
+    if start is None:
+        return jax.jit(test_run, static_argnums=(2, 4, 5))(key, fcs, index, params, config, env)
+    start = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32)
+                         if not hasattr(x, "dtype") else jnp.asarray(x), start)
+    return jax.jit(play, static_argnums=(4, 5))(key, fcs, start, params, config, env)

@@ -1,7 +1,8 @@
 """One ABFQL learner: its state, and a trial of fuzzy SARSA(lambda) with the GA.
 
 ``init`` builds a :class:`LearnerState`; ``run_trial`` plays one trial from a
-start pose and learns on-line, composing the equation modules:
+start state of any environment (the protocol of :mod:`fqjax.env`) and learns
+on-line, composing the equation modules of :mod:`fqjax.core`:
 fuzzy inference (Eq. 2, 3), SARSA(lambda) (Eqs. 5, 6, 7, 12), accuracy and
 fitness (Eqs. 9, 10) and the GA (Section III).
 
@@ -26,13 +27,13 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from fqjax import fcs, ga, rng, sarsa
-from fqjax import fitness as acc
+from fqjax import env as envcall
+from fqjax import keys
 from fqjax.config import Config
-from fqjax.fuzzy import firing_strengths
-
-# fold_in tags of the per-learner random streams.
-TAG_TRIAL, TAG_TEST, TAG_INIT, TAG_POSE = 1, 2, 3, 7
+from fqjax.core import fcs, ga, rng, sarsa
+from fqjax.core import fitness as acc
+from fqjax.core.fuzzy import firing_strengths
+from fqjax.keys import TAG_INIT, TAG_START, TAG_TEST, TAG_TRIAL  # noqa: F401 (re-exported)
 
 
 @struct.dataclass
@@ -48,7 +49,7 @@ class LearnerState:
 
 class TrialOutput(NamedTuple):
     payoff: jax.Array   # f32[]  normalised trial payoff in [0, 1]
-    success: jax.Array  # bool[] got behind the ball
+    success: jax.Array  # bool[] the trial achieved the task (chase-ball: behind the ball)
     steps: jax.Array    # i32[]  environment steps the trial took
     winners: jax.Array  # i32[rules] the FCS used (chosen at the trial's start)
 
@@ -56,10 +57,11 @@ class TrialOutput(NamedTuple):
 class TrialRandoms(NamedTuple):
     """A trial's random numbers (drawn per learner from its trial key)."""
 
-    u_ga: jax.Array         # f32[3, rules]          GA uniforms at the trial start
-    reset_noise: jax.Array  # f32[RESET_NOISE_SIZE]   sensing noise at reset
-    k_noise: jax.Array      # u32[2] key of the per-step noise (see step_noise)
-    u_pose: jax.Array       # f32[3]                 uniforms for a random start pose
+    u_ga: jax.Array         # f32[3, rules]            GA uniforms at the trial start
+    reset_noise: jax.Array  # f32[env.reset_noise_size] normals for the env's reset
+    k_reset: jax.Array      # u32[2] the env's reset key (reset_noise is drawn from it)
+    k_noise: jax.Array      # u32[2] key of the per-step noise and step keys (step_noise)
+    k_start: jax.Array      # u32[2] key of the trial's start state
 
 
 def fired_dtype(total_steps: int):
@@ -76,17 +78,21 @@ def init(key, params, config: Config, fired=jnp.int32) -> LearnerState:
     """
     shape = (config.num_rules, config.num_actions)
     q = jnp.full(shape, params.q_init, jnp.float32)
-    winners = jax.random.randint(jax.random.fold_in(key, TAG_INIT), shape[:1], 0, shape[1])
+    winners = jax.random.randint(jax.random.fold_in(key, keys.TAG_INIT), shape[:1], 0, shape[1])
     return LearnerState(q=q, dq=jnp.zeros(shape, jnp.float32),
                         fitness=jnp.full(shape, params.f_init, jnp.float32),
                         winners=winners.astype(jnp.uint8),
                         fired=jnp.zeros(shape[:1], fired))
 
 
-def trial_keys(key):
-    """(k_ga, k_reset, k_noise) of a trial key: ``jax.random.split(key, 3)``."""
-    k_ga, k_reset, k_noise = rng.split(key, 3)
-    return k_ga, k_reset, k_noise
+trial_keys = keys.trial_keys
+
+
+def _normals(key, n: int, offset=0):
+    """``n`` standard normals per key (``f32[n, B...]``); none when n is 0."""
+    if n == 0:
+        return jnp.zeros((0,) + key.shape[1:], jnp.float32)
+    return rng.normal(key, (n,), offset=offset)
 
 
 def draw_trial(key, config: Config, env) -> TrialRandoms:
@@ -94,29 +100,29 @@ def draw_trial(key, config: Config, env) -> TrialRandoms:
 
     ``key`` is raw key data ``u32[2]``, or ``u32[2, B...]`` for a batch (the
     numbers then carry the same trailing batch axes). Drawn with
-    :mod:`fqjax.rng`: the bits of ``jax.random`` (``split``, ``uniform``,
+    :mod:`fqjax.core.rng`: the bits of ``jax.random`` (``split``, ``uniform``,
     ``normal``), in a form XLA fuses and vectorises over the batch.
     """
-    k_ga, k_reset, k_noise = trial_keys(key)
+    k_ga, k_reset, k_noise = keys.trial_keys(key)
     return TrialRandoms(
         u_ga=ga.draw_uniforms(k_ga, config.num_rules),
-        reset_noise=rng.normal(k_reset, (env.reset_noise_size,)),
-        k_noise=k_noise,
-        u_pose=rng.uniform(rng.fold_in(key, TAG_POSE), (3,)))
+        reset_noise=_normals(k_reset, getattr(env, "reset_noise_size", 0)),
+        k_reset=k_reset, k_noise=k_noise, k_start=keys.start_key(key))
 
 
 def step_noise(k_noise, t, env):
-    """Step t's noise ``f32[NOISE_SIZE, B...]``: row t of
+    """Step t's noise ``f32[noise_size, B...]``: row t of
     ``jax.random.normal(k_noise, (env.max_steps, env.noise_size))``, drawn inside
     the step. (A whole trial's noise drawn up front enters the step loop through a
     dynamic slice, which keeps XLA:CPU from vectorising every loop it fuses into.)
     """
-    return rng.normal(k_noise, (env.noise_size,), offset=t * env.noise_size)
+    n = getattr(env, "noise_size", 0)
+    return _normals(k_noise, n, offset=t * n)
 
 
 def step_uniforms(k_ga, t, config: Config):
     """GA uniforms of step t with ``ga_period="step"`` (winners for s_{t+1})."""
-    return ga.draw_uniforms(rng.fold_in(k_ga, t + 1), config.num_rules)
+    return ga.draw_uniforms(keys.ga_step_key(k_ga, t), config.num_rules)
 
 
 class _Tables(NamedTuple):
@@ -133,21 +139,23 @@ class _Carry(NamedTuple):
     phi: jax.Array       # f32[rules] phi(s_t)
     env_state: Any
     fired: jax.Array     # i32[rules] steps each rule was active in this trial
+    steps: jax.Array     # i32[] steps taken this trial
     done: jax.Array      # bool[]
 
 
-def _act(phi, winners, onehot, env, env_state, env_params, noise, config: Config):
-    """The FCS's command in s_t (SPEC §1) and the environment's answer."""
+def _act(phi, winners, onehot, env, env_state, env_params, key, noise, config: Config):
+    """The FCS's command in s_t (the fuzzy vote, or max / blend) and the env's answer
+    (state, obs, reward, terminal); ``key`` and ``noise`` are the step's."""
+    bnd = phi.ndim - 1
     if config.inference == "blend":
-        v_all, w_all = env.command_velocities(env_params)
-        v, w = fcs.blend(phi, onehot, v_all, w_all)
-        out = env.step_velocity(env_state, v, w, env_params, noise)
+        weights = fcs.blend_weights(phi, onehot)
+        out = envcall.step_blend(env, env_state, weights, key, noise, env_params, bnd)
         return jnp.full(phi.shape[1:], -1, jnp.int32), out
     if config.inference == "max":
         a = fcs.max_rule(phi, winners)
     else:
         a = fcs.vote(phi, onehot)
-    return a, env.step_command(env_state, a, env_params, noise)
+    return a, envcall.step(env, env_state, a, key, noise, env_params, bnd)
 
 
 def _learn(tables: _Tables, mask, expand, phi_t, q_t, q_tp1, r_t, terminal,
@@ -173,23 +181,27 @@ def _learn(tables: _Tables, mask, expand, phi_t, q_t, q_tp1, r_t, terminal,
     return _Tables(q=q, dq=dq, f=f, e=e)
 
 
-def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, params,
+def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, start, params,
           config: Config, env):
-    """Plays and learns one trial from ``pose``; returns (LearnerState, TrialOutput).
+    """Plays and learns one trial from ``start`` (a start state of ``env``); returns
+    (LearnerState, TrialOutput).
 
     ``ga_uniforms(t)`` gives the GA uniforms of step t (used with
     ``ga_period="step"``). The GA (or egreedy's choice) picks the winners at the
     start (``ga_period="trial"``), or before every step (``"step"``). Traces start
-    at 0. The trial runs ``env.max_steps`` steps; once the environment is terminal
-    the learner is frozen (``where``), so every learner in a batch runs the same loop.
+    at 0. The trial runs ``env.max_steps`` steps (the time limit, a truncation);
+    once the environment is terminal the learner is frozen, so every learner in a
+    batch runs the same loop.
     """
     n_act = state.q.shape[1]
     per_step = config.ga_period == "step"
     absorbing = getattr(env, "absorbing", False)
+    bnd = rand.k_noise.ndim - 1       # trailing batch axes (0 for one learner)
     winners = ga.select_winners(rand.u_ga, state.q, state.fitness, params, config)
     onehot = fcs.one_hot(winners, n_act)
-    env_state, obs = env.reset_to(pose, params.env, rand.reset_noise)
+    env_state, obs = envcall.reset(env, start, rand.k_reset, rand.reset_noise, params.env, bnd)
     phi0 = firing_strengths(obs, config)
+    n_obs = len(env.obs_names)
 
     if per_step:
         tables = _Tables(q=state.q, dq=state.dq, f=state.fitness, e=jnp.zeros_like(state.q))
@@ -215,15 +227,19 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
         noise_t = step_noise(rand.k_noise, t, env)  # outside: it enters the cond as a buffer
 
         def act():
-            return _act(c.phi, w_t, onehot_t, env, c.env_state, params.env, noise_t, config)
+            key_t = keys.step_key(rand.k_noise, t)
+            return _act(c.phi, w_t, onehot_t, env, c.env_state, params.env, key_t, noise_t,
+                        config)
 
         def skip():
             batch = c.done.shape
             return (jnp.full(batch, -1, jnp.int32),
-                    (c.env_state, jnp.zeros((env.observation_size,) + batch, jnp.float32),
+                    (c.env_state, jnp.zeros((n_obs,) + batch, jnp.float32),
                      jnp.zeros(batch, jnp.float32), c.done))
 
         a_t, (env_state, obs, r_t, terminal) = jax.lax.cond(any_live, act, skip)
+        terminal = jnp.asarray(terminal, bool)
+        r_t = jnp.asarray(r_t, jnp.float32)
         phi_tp1 = firing_strengths(obs, config)
         if per_step:
             mask = onehot_t > 0
@@ -255,12 +271,14 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
                      onehot=keep(c.onehot, onehot_tp1) if per_step else None, phi=phi_tp1,
                      env_state=env_state if absorbing
                      else jax.tree.map(keep, c.env_state, env_state),
-                     fired=c.fired + active.astype(jnp.int32), done=c.done | terminal)
+                     fired=c.fired + active.astype(jnp.int32),
+                     steps=c.steps + live.astype(jnp.int32), done=c.done | terminal)
         return new, None
 
     carry = _Carry(tables=tables, winners=winners if per_step else None,
                    onehot=onehot if per_step else None, phi=phi0,
                    env_state=env_state, fired=jnp.zeros(state.fired.shape, jnp.int32),
+                   steps=jnp.zeros(phi0.shape[1:], jnp.int32),
                    done=jnp.zeros(phi0.shape[1:], bool))
     carry, _ = jax.lax.scan(body, carry, jnp.arange(env.max_steps))
     tb = carry.tables
@@ -272,16 +290,37 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, pose, 
         q, dq, f = put(state.q, tb.q), put(state.dq, tb.dq), put(state.fitness, tb.f)
         final_winners = winners
     es = carry.env_state
-    out = TrialOutput(payoff=env.payoff(es, params.env), success=es.success, steps=es.t,
+    out = TrialOutput(payoff=envcall.payoff(env, es, params.env, bnd),
+                      success=envcall.success(env, es, params.env, bnd), steps=carry.steps,
                       winners=winners)
     # Stored as u8 (the state fits 2 KB); the trial itself works in i32.
     return LearnerState(q=q, dq=dq, fitness=f, winners=final_winners.astype(state.winners.dtype),
                         fired=state.fired + carry.fired.astype(state.fired.dtype)), out
 
 
-def run_trial(key, state: LearnerState, pose, params, config: Config, env):
-    """One trial of one learner from its trial ``key`` (see :func:`trial`)."""
+def trial_start(rand: TrialRandoms, t, params, config: Config, env):
+    """Trial t's start state: the env's test starts in turn (``start="paper"``:
+    chase-ball's two poses alternating) or a random one (``start="random"``)."""
+    bnd = rand.k_start.ndim - 1
+    if config.start == "random":
+        return envcall.random_start(env, rand.k_start, params.env, bnd)
+    return envcall.test_start(env, t % env.num_test_starts, rand.k_start, params.env, bnd)
+
+
+def run_trial(key, state: LearnerState, start, params, config: Config, env):
+    """One trial of one learner from its trial ``key`` and a ``start`` state of the
+    env (e.g. a chase-ball pose f32[3]); see :func:`trial`. ``key`` may be raw key
+    data or a typed key (``jax.random.key``)."""
+    key = as_raw_key(key)
     rand = draw_trial(key, config, env)
-    k_ga = trial_keys(key)[0]
-    return trial(rand, lambda t: step_uniforms(k_ga, t, config), state, pose, params,
+    k_ga = keys.trial_keys(key)[0]
+    return trial(rand, lambda t: step_uniforms(k_ga, t, config), state, start, params,
                  config, env)
+
+
+def as_raw_key(key):
+    """Raw ``u32[2]`` key data from a raw or typed (``jax.random.key``) key."""
+    key = jnp.asarray(key) if not isinstance(key, jax.Array) else key
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    return key

@@ -94,17 +94,24 @@ def block_curves(path, curves, title: str = "", ylabel: str = "normalised payoff
 
 def membership_functions(path, fcs, title: str = "fuzzy partitions"):
     """Each input's membership functions (a :class:`fqjax.deploy.FCS`)."""
-    from fqjax import deploy
+    from fqjax.portable import deploy
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3))
-    for i, (ax, c) in enumerate(zip(axes, fcs.centers)):
-        lo, hi = (0.0, max(200.0, 1.5 * c[-1])) if i == 0 else (-np.pi / 2, np.pi / 2)
+    n = len(fcs.centers)
+    fig, axes = plt.subplots(1, n, figsize=(3.7 * n, 3), squeeze=False)
+    for i, (ax, c) in enumerate(zip(axes[0], fcs.centers)):
+        angle = fcs.inputs[i].endswith("angle")
+        if fcs.inputs[i] == "distance":   # chase-ball's shoulders, drawn to 200 cm
+            lo, hi = 0.0, max(200.0, 1.5 * c[-1])
+        else:
+            pad = 0.25 * (c[-1] - c[0])
+            lo, hi = (-np.pi / 2, np.pi / 2) if angle else (c[0] - pad, c[-1] + pad)
         x = np.linspace(min(lo, c[0]), max(hi, c[-1]), 800).astype(np.float32)
         mu = deploy.memberships(x, c, fcs.membership, fcs.plateau)
-        scale = 1.0 if i == 0 else 180.0 / np.pi
-        for label, m in zip(deploy.set_labels(len(c), i), mu):
+        scale = 180.0 / np.pi if angle else 1.0
+        for label, m in zip(fcs.labels[i], mu):
             ax.plot(x * scale, m, label=label)
-        ax.set(xlabel=deploy.INPUTS[i] + (" (cm)" if i == 0 else " (deg)"), ylim=(-0.05, 1.05))
+        unit = " (deg)" if angle else (" (cm)" if fcs.inputs[i] == "distance" else "")
+        ax.set(xlabel=fcs.inputs[i] + unit, ylim=(-0.05, 1.05))
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     fig.suptitle(title)
@@ -112,30 +119,83 @@ def membership_functions(path, fcs, title: str = "fuzzy partitions"):
     plt.close(fig)
 
 
-def policy_map(path, fcs, goal_angles_deg=(-30.0, 0.0, 30.0), title: str = "learned policy"):
-    """The FCS's command over the (distance, ball angle) plane, for a few goal angles."""
+def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
+    """The FCS's command over the plane of its first two inputs, for ``panels``
+    values of the third (its outer and middle centres; the rest at their middle
+    centre). Chase-ball: the distance x ball-angle plane for goal angles -20, 0, 20 deg.
+    """
     from matplotlib.colors import ListedColormap
 
-    from fqjax import deploy
+    from fqjax.portable import deploy
     plt = _pyplot()
     ctrl = deploy.Controller(fcs)
-    d = np.linspace(0.0, 200.0, 161)
-    b = np.linspace(-90.0, 90.0, 181)
-    dd, bb = np.meshgrid(d, b)
-    cmap = ListedColormap(["tab:green", "tab:blue", "tab:orange", "tab:cyan", "tab:red",
-                           "tab:gray"])
-    fig, axes = plt.subplots(1, len(goal_angles_deg), figsize=(4 * len(goal_angles_deg), 3.6),
-                             sharey=True)
-    for ax, g in zip(np.atleast_1d(axes), goal_angles_deg):
-        obs = np.stack([dd.ravel(), np.radians(bb.ravel()),
-                        np.full(dd.size, np.radians(g))], axis=1).astype(np.float32)
-        cmd = ctrl.command(obs).reshape(dd.shape)
-        ax.pcolormesh(dd, bb, cmd, cmap=cmap, vmin=-0.5, vmax=5.5, shading="auto")
-        ax.set(xlabel="distance to ball (cm)", title=f"goal angle {g:+.0f} deg")
-    np.atleast_1d(axes)[0].set_ylabel("ball angle (deg, + = left)")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(k)) for k in range(6)]
-    fig.legend(handles, deploy.COMMANDS, loc="lower center", ncol=6, fontsize=7)
+    c = [np.asarray(x, np.float64) for x in fcs.centers]
+    mid = [x[len(x) // 2] for x in c]
+    angle = [name.endswith("angle") for name in fcs.inputs]
+
+    def span(i):
+        if fcs.inputs[i] == "distance":
+            return 0.0, 200.0
+        if angle[i]:
+            return -np.pi / 2, np.pi / 2
+        pad = 0.25 * (c[i][-1] - c[i][0])
+        return c[i][0] - pad, c[i][-1] + pad
+
+    if len(c) == 1:
+        xs = np.linspace(*span(0), 400)
+        cmd = ctrl.command(xs[:, None].astype(np.float32))
+        fig, ax = plt.subplots(figsize=(7, 2))
+        ax.pcolormesh(xs, [0, 1], cmd[None], cmap="tab10", vmin=-0.5, vmax=9.5, shading="auto")
+        ax.set(xlabel=fcs.inputs[0], yticks=[], title=title)
+        _save(fig, path)
+        plt.close(fig)
+        return
+    gx = np.linspace(*span(0), 161)
+    gy = np.linspace(*span(1), 181)
+    xx, yy = np.meshgrid(gx, gy)
+    third = [None] if len(c) < 3 else [c[2][0], c[2][len(c[2]) // 2], c[2][-1]][:panels]
+    k = fcs.num_actions
+    colors = ["tab:green", "tab:blue", "tab:orange", "tab:cyan", "tab:red", "tab:gray",
+              "tab:purple", "tab:brown", "tab:pink", "tab:olive"]
+    cmap = ListedColormap((colors * (k // len(colors) + 1))[:k])
+    fig, axes = plt.subplots(1, len(third), figsize=(4 * len(third), 3.6), sharey=True,
+                             squeeze=False)
+    scale = [180.0 / np.pi if a else 1.0 for a in angle]
+    for ax, g in zip(axes[0], third):
+        cols = [xx.ravel(), yy.ravel()] + [np.full(xx.size, v) for v in mid[2:]]
+        if g is not None:
+            cols[2] = np.full(xx.size, g)
+        cmd = ctrl.command(np.stack(cols, axis=1).astype(np.float32)).reshape(xx.shape)
+        ax.pcolormesh(xx * scale[0], yy * scale[1], cmd, cmap=cmap, vmin=-0.5, vmax=k - 0.5,
+                      shading="auto")
+        ax.set(xlabel=fcs.inputs[0] + (" (deg)" if angle[0] else ""))
+        if g is not None:
+            ax.set_title(f"{fcs.inputs[2]} {g * scale[2]:+.3g}{' deg' if angle[2] else ''}")
+    axes[0][0].set_ylabel(fcs.inputs[1] + (" (deg)" if angle[1] else ""))
+    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(j)) for j in range(k)]
+    fig.legend(handles, fcs.commands, loc="lower center", ncol=min(k, 6), fontsize=7)
     fig.suptitle(title)
     fig.subplots_adjust(bottom=0.25)
+    _save(fig, path)
+    plt.close(fig)
+
+
+def observation_traces(path, rollouts, names, labels, title: str = ""):
+    """Each input of the learner over the test runs' steps (for envs without a drawing)."""
+    plt = _pyplot()
+    n = len(names)
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.6 * n + 0.6), sharex=True, squeeze=False)
+    for r, label in zip(rollouts, labels):
+        steps = int(r.steps) + 1
+        obs = np.asarray(r.obs)[:steps]
+        ok = "success" if bool(r.success) else "failed"
+        for i in range(n):
+            axes[i][0].plot(obs[:, i], lw=1, label=f"{label}: {ok}, {int(r.steps)} steps")
+    for i, name in enumerate(names):
+        axes[i][0].set_ylabel(name, fontsize=8)
+        axes[i][0].grid(alpha=0.3)
+    axes[-1][0].set_xlabel("step")
+    axes[0][0].legend(fontsize=7, loc="upper right")
+    fig.suptitle(title)
     _save(fig, path)
     plt.close(fig)

@@ -78,7 +78,7 @@ def firing(obs, cfg):
 
 
 class Env:
-    """NumPy chase-ball, same equations as envs.chase_ball (SPEC §5)."""
+    """NumPy chase-ball, same equations as fqjax_envs.chase_ball."""
 
     def __init__(self, p):
         self.p = p  # dict of env numbers

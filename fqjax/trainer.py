@@ -1,44 +1,44 @@
-"""The population trainer: the paper's protocol for N learners in one program.
+"""The population trainer: the paper's protocol for N learners of any environment.
 
 ``train`` runs ``config.blocks`` blocks of ``config.trials_per_block`` trials
-(SPEC §4) for ``num_learners`` independent learners. One compiled program plays
-one block for the whole batch (trials and steps ``lax.scan``-ed); a host loop
-calls it once per block, which is where progress is reported. Learner i's
-randomness is ``fold_in(key, learner_ids[i])``, so its results depend only on its
-own id and params: not on N or its batch position.
+for ``num_learners`` independent learners. One compiled program plays one block
+for the whole batch (trials and steps ``lax.scan``-ed); a host loop calls it
+once per block, which is where progress is reported. Learner i's randomness is
+``fold_in(key, learner_ids[i])`` (:mod:`fqjax.keys`), so its results depend only
+on its own id and params: not on N or its batch position.
 
 Layout: the public API has the learner axis first. Inside the compiled program
 the learner state lives with the learner axis *last* (``q: f32[rules, actions,
 N]``): the per-learner functions of ``learner.trial`` run directly on those
 arrays (their semantic axes lead, batch axes trail), so every elementwise op and
 every reduction over rules runs along contiguous learners. The random numbers
-are drawn learner-last too (:mod:`fqjax.rng`, keys ``u32[2, N]``), and each
+are drawn learner-last too (:mod:`fqjax.core.rng`, keys ``u32[2, N]``), and each
 device runs its share of the learners as its own program (``shard_map``).
 """
 from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.chase_ball import ChaseBall, EnvParams
-from fqjax import ga, rng
-from fqjax.config import Config, Params, default_params, validate_params
-from fqjax.greedy import play
+from fqjax import env as envcall
+from fqjax import keys
+from fqjax.config import Config, Params, env_leaves, validate_params
+from fqjax.core import ga, rng
+from fqjax.greedy import test_run
 from fqjax.learner import (
-    TAG_TEST,
-    TAG_TRIAL,
     LearnerState,
+    as_raw_key,
     draw_trial,
     fired_dtype,
     init,
     step_uniforms,
     trial,
-    trial_keys,
+    trial_start,
 )
 
 
@@ -58,12 +58,13 @@ class Result:
     success: np.ndarray      # bool[N, trials]
     steps: np.ndarray        # i32[N, trials] environment steps each trial took
     best_fcs: np.ndarray     # i32[N, rules] winners of the best trial of the last block
-    best_payoff: np.ndarray  # f32[N] its payoff (config.best="retest": mean test payoff)
+    best_payoff: np.ndarray  # f32[N] its payoff (config.best="retest": mean re-test payoff)
     state: LearnerState      # final learner state, leaves with a leading N axis
     config: Config
     params: Params           # the params as used (every leaf broadcast to [N])
     key: np.ndarray          # the root key
     learner_ids: np.ndarray  # i32[N]
+    env: Any = None          # the environment trained on
 
     @property
     def num_learners(self) -> int:
@@ -75,8 +76,8 @@ class Result:
         return x.reshape(x.shape[0], self.config.blocks, self.config.trials_per_block).mean(-1)
 
     def rule_table(self, i: int, sort: str | None = None):
-        """Learner ``i``'s best FCS as linguistic rules (see ``fqjax.rules``)."""
-        from fqjax import deploy, rules
+        """Learner ``i``'s best FCS as linguistic rules (see ``fqjax.portable.rules``)."""
+        from fqjax.portable import deploy, rules
         return rules.rule_table(deploy.from_dict(rules.fcs_dict(self, i)), sort)
 
     def learner_key(self, i: int):
@@ -84,51 +85,65 @@ class Result:
 
 
 def as_key(key):
-    """A PRNG key from an int seed or a key array (raw uint32[2] or typed)."""
+    """Raw ``u32[2]`` key data from an int seed or a key array (raw or typed)."""
     if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
         return jax.random.PRNGKey(int(key))
-    key = jnp.asarray(key)
-    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
-        return jax.random.key_data(key)
+    try:
+        key = as_raw_key(key)
+    except TypeError:
+        raise ValueError(f"key must be an int seed or a PRNG key, got {key!r}") from None
     if key.shape != (2,) or key.dtype != jnp.uint32:
         raise ValueError(f"key must be an int seed or a PRNG key, got {key!r}")
     return key
 
 
-def broadcast_params(params: Params, num_learners: int) -> Params:
-    """Checks ``params`` and gives every leaf a leading learner axis of ``num_learners``."""
-    validate_params(params, num_learners)
+def broadcast_params(params: Params, num_learners: int, env=None) -> Params:
+    """Checks ``params`` (against ``env``, default chase-ball) and gives every leaf a
+    leading learner axis of ``num_learners``; ``params.env = None`` becomes ``env.params``.
+    Learner leaves become f32; env leaves keep the kind of the env's default (bool,
+    int32 or f32)."""
+    env = envcall.resolve(env)
+    validate_params(params, num_learners, env)
+    if params.env is None:
+        params = params.replace(env=env.params)
+    kinds = [np.asarray(x).dtype for _, x in env_leaves(env.params)]
 
-    def leaf(x):
+    def cast(x, dtype):
         x = np.asarray(x)
-        dtype = np.bool_ if x.dtype == np.bool_ else np.float32
+        if dtype == np.bool_:
+            dtype = np.bool_
+        elif np.issubdtype(dtype, np.integer):
+            dtype = np.int32
+        else:
+            dtype = np.float32
         return jnp.asarray(np.broadcast_to(x.astype(dtype), (num_learners,)))
 
-    return jax.tree.map(leaf, params)
+    learner = {f.name: cast(getattr(params, f.name), np.float32)
+               for f in dataclasses.fields(params) if f.name != "env"}
+    leaves, tree = jax.tree.flatten(params.env)
+    env_b = jax.tree.unflatten(tree, [cast(x, k) for x, k in zip(leaves, kinds)])
+    return params.replace(**learner, env=env_b)
 
 
-def _check_env(env, params: Params, config: Config):
-    if env.action_size != config.num_actions:
-        raise ValueError(f"env.action_size = {env.action_size}, but the FCS has "
-                         f"{config.num_actions} actions")
-    if isinstance(env, ChaseBall) and env.start != "paper":
-        raise ValueError("the trainer chooses start poses itself (Config.start); "
-                         f"pass an env with start='paper', got start={env.start!r}")
-    own = getattr(env, "params", None)
-    if isinstance(own, EnvParams) and own != EnvParams() and params.env == EnvParams():
-        raise ValueError("env.params differ from the defaults but params.env does not: "
-                         "the trainer reads environment numbers from params.env "
-                         "(fqjax.default_params(config, env) copies env.params)")
-
-
-def start_pose(u_pose, t, params: Params, config: Config, env):
-    """The start pose of trial t: the test poses alternating, or a random pose."""
-    if config.start == "random":
-        return env.random_pose(u_pose, params.env)
-    poses = jnp.asarray(env.test_poses, jnp.float32)
-    pose = poses[0] + (poses[1] - poses[0]) * (t % 2).astype(jnp.float32)
-    return jnp.broadcast_to(pose.reshape((3,) + (1,) * (u_pose.ndim - 1)),
-                            (3,) + u_pose.shape[1:])
+def _check_env(env, config: Config):
+    """The env fits the config: inputs, commands, start schedule, blend."""
+    envcall.check_env(env)
+    if len(env.command_names) != config.num_actions:
+        raise ValueError(f"the env has {len(env.command_names)} commands "
+                         f"{tuple(env.command_names)}, but Config.num_actions = "
+                         f"{config.num_actions} (fqjax.default_config(env) sets it)")
+    if len(env.obs_names) != config.num_inputs:
+        raise ValueError(f"the env has {len(env.obs_names)} inputs {tuple(env.obs_names)}, "
+                         f"but Config.centers has {config.num_inputs} rows "
+                         "(fqjax.default_config(env) builds its partitions)")
+    if config.inference == "blend" and not hasattr(env, "step_blend"):
+        raise ValueError(f"Config.inference='blend' needs env.step_blend (a step on a mix of "
+                         f"commands); {type(env).__name__} has none")
+    own = getattr(env, "start", None)
+    if own is not None and own != config.start:
+        raise ValueError(f"the trainer takes its start schedule from Config.start "
+                         f"({config.start!r}), but the env was built with start={own!r}: "
+                         f"use Config(start={own!r}) or an env with start={config.start!r}")
 
 
 def to_last(tree):
@@ -137,7 +152,7 @@ def to_last(tree):
 
 
 def _programs(config: Config, env, devices=None):
-    """The jitted (init, block, test) programs for one (config, env, devices).
+    """The jitted (init, block) programs for one (config, env, devices).
 
     ``init`` and ``block`` take and return the learner state learner-last. The
     number of blocks and the best-FCS rule do not change the programs, so runs
@@ -154,33 +169,33 @@ def _programs(config: Config, env, devices=None):
 @functools.lru_cache(maxsize=64)
 def _compiled_programs(config: Config, env, devices: tuple, fired: str):
 
-    def init_all(keys, params):
-        return to_last(jax.vmap(lambda k, p: init(k, p, config, fired))(keys, params))
+    def init_all(keys_, params):
+        return to_last(jax.vmap(lambda k, p: init(k, p, config, fired))(keys_, params))
 
-    def block_all(keys, state, block, params):
+    def block_all(keys_, state, block, params):
         params_last = to_last(params)
 
         # Learner-last keys u32[2, N]: the numbers come out learner-last.
-        keys_last = keys.T
+        keys_last = keys_.T
         js = jnp.arange(config.trials_per_block)
         # The GA's uniforms of the block's trials, drawn before the trial loop so
         # they enter it as a buffer (drawn inside, XLA fuses the hash into the
         # roulette's reductions and recomputes it for every action).
         t_all = block * config.trials_per_block + js[:, None]
-        k_all = rng.fold_in(rng.fold_in(keys_last, TAG_TRIAL)[:, None], t_all)  # u32[2, T, N]
-        u_ga = jnp.moveaxis(ga.draw_uniforms(trial_keys(k_all)[0], config.num_rules), 2, 0)
+        k_all = rng.fold_in(rng.fold_in(keys_last, keys.TAG_TRIAL)[:, None], t_all)  # u32[2, T, N]
+        u_ga = jnp.moveaxis(ga.draw_uniforms(keys.trial_keys(k_all)[0], config.num_rules), 2, 0)
 
         def one_trial(state, xs):
             j, u_ga_j = xs
             t = block * config.trials_per_block + j
             # Re-derived here rather than sliced from k_all: two hashes per learner,
             # and a sliced key made XLA leave the loops that use it scalar (+13%).
-            tkeys = rng.fold_in(rng.fold_in(keys_last, TAG_TRIAL), t)
+            tkeys = keys.trial_key(keys_last, t)
             rand = draw_trial(tkeys, config, env)._replace(u_ga=u_ga_j)
-            k_ga = trial_keys(tkeys)[0]
+            k_ga = keys.trial_keys(tkeys)[0]
             ga_u = lambda s: step_uniforms(k_ga, s, config)  # noqa: E731
-            pose = start_pose(rand.u_pose, t, params_last, config, env)
-            state, out = trial(rand, ga_u, state, pose, params_last, config, env)
+            start = trial_start(rand, t, params_last, config, env)
+            state, out = trial(rand, ga_u, state, start, params_last, config, env)
             return state, (out.payoff, out.success, out.steps, out.winners)
 
         # The winners are stored as u8 but carried through the trial loop as i32
@@ -192,20 +207,6 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
         # outs: [trials, N] and [trials, rules, N] -> learner-first for the host.
         return state, BlockOutput(*(jnp.moveaxis(o, -1, 0) for o in outs))
 
-    def test_all(keys, winners, params):
-        """Greedy payoff f32[N, F, poses] of F FCSs per learner from each test pose."""
-        poses = jnp.asarray(env.test_poses, jnp.float32)
-
-        def one(lkey, fcs_set, p):
-            tkey = jax.random.fold_in(lkey, TAG_TEST)
-            per_pose = lambda w: jax.vmap(  # noqa: E731
-                lambda i, pose: play(jax.random.fold_in(tkey, i), w, pose, p, config, env)
-            )(jnp.arange(poses.shape[0]), poses)
-            r = jax.vmap(per_pose)(fcs_set)
-            return r.payoff, r.success
-
-        return jax.vmap(one)(keys, winners, params)
-
     from jax.sharding import PartitionSpec as P
     first = P("learners")
     last = lambda ndim: P(*([None] * (ndim - 1)), "learners")  # noqa: E731
@@ -215,7 +216,34 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
                           in_specs=(first, state_spec, P(), first),
                           out_specs=(state_spec, BlockOutput(first, first, first, first)),
                           check_vma=False)
-    return (jax.jit(init_all), jax.jit(block, donate_argnums=(1,)), jax.jit(test_all))
+    return (jax.jit(init_all), jax.jit(block, donate_argnums=(1,)))
+
+
+@functools.lru_cache(maxsize=64)
+def _test_program(config: Config, env, devices: tuple, retest: bool):
+    """Greedy payoff and success ``[n, F, runs]`` of F FCSs per learner, one run per
+    test start of the env, sharded over the learners (one program per device).
+    The runs' keys: ``keys.test_key`` (the final test) or ``keys.retest_key``
+    (``best="retest"``'s selection), shared by a learner's F FCSs."""
+    runs = env.num_test_starts
+    run_key = keys.retest_key if retest else keys.test_key
+
+    def one(lkey, fcs_set, p):
+        run_keys = [run_key(lkey, i) for i in range(runs)]
+
+        def per_fcs(w):
+            rs = [test_run(k, w, i, p, config, env) for i, k in enumerate(run_keys)]
+            return (jnp.stack([r.payoff for r in rs]),
+                    jnp.stack([jnp.asarray(r.success, bool) for r in rs]))
+        return jax.vmap(per_fcs)(fcs_set)
+
+    def test_all(keys_, winners, params):
+        return jax.vmap(one)(keys_, winners, params)
+
+    from jax.sharding import PartitionSpec as P
+    first = P("learners")
+    return jax.jit(jax.shard_map(test_all, mesh=_mesh(devices), in_specs=(first, first, first),
+                                 out_specs=(first, first), check_vma=False))
 
 
 #: Learners per device are padded to a multiple of this (16 f32 = one AVX-512 vector).
@@ -245,39 +273,79 @@ def _shard_first(tree, mesh):
         "learners"))), tree)
 
 
+def _padding(n: int, devices, pad_to=None) -> int:
+    """Extra learners that make ``n`` at least ``pad_to`` and a whole number of
+    16-lane vectors per device. (Then every learner's arithmetic runs in XLA's
+    vectorised loops: a remainder loop may compute transcendental functions with
+    other code, a last-bit difference that would make a learner's results depend
+    on N.)"""
+    target = max(n, pad_to or 0)
+    return target - n + (-target % (len(devices) * LANES))
+
+
+def _pad_ids(ids, pad, pad_from=None):
+    """Padding learners take ids past every real one; their results are dropped."""
+    return np.concatenate([ids, (ids.max() if pad_from is None else pad_from - 1) + 1
+                           + np.arange(pad, dtype=np.int32)]).astype(np.int32)
+
+
+def _pad_rows(tree, pad):
+    """Every leaf padded along axis 0 with copies of its last row (host NumPy: one
+    eager jnp op per leaf and chunk cost more than the copy)."""
+    return jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, 0)]),
+                        jax.device_get(tree))
+
+
 def prepare(root, config: Config, params_b: Params, ids, env, devices=None, pad_to=None,
             pad_from=None):
     """Keys, initial state (learner-last) and params, padded and placed on the devices.
 
     Learners are padded with extra ids to at least ``pad_to`` and to a whole
     number of 16-lane vectors per device. Returns (keys, state, params,
-    (init, block, test) programs).
+    (init, block) programs).
     """
     devices = list(jax.local_devices() if devices is None else devices)
     if not devices:
         raise ValueError("devices must name at least one device")
     mesh = _mesh(devices)
-    # Pad to a whole number of 16-lane vectors per device: then every learner's
-    # arithmetic runs in XLA's vectorised loops (a remainder loop may compute
-    # transcendental functions with other code, a last-bit difference that would
-    # make a learner's results depend on N).
-    target = max(len(ids), pad_to or 0)
-    pad = target - len(ids) + (-target % (len(devices) * LANES))
-    # Padding learners take ids past every real one; their results are dropped.
-    run_ids = np.concatenate([ids, (ids.max() if pad_from is None else pad_from - 1) + 1
-                              + np.arange(pad, dtype=np.int32)])
-    # On the host (NumPy): one eager jnp op per leaf and chunk cost more than the copy.
-    run_params = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], pad, 0)]),
-                              jax.device_get(params_b))
+    pad = _padding(len(ids), devices, pad_to)
+    run_ids = _pad_ids(ids, pad, pad_from)
+    run_params = _pad_rows(params_b, pad)
     programs = _programs(config, env, devices)
-    keys = _shard_first(learner_keys(root, jnp.asarray(run_ids)), mesh)
+    keys_ = _shard_first(keys.learner_keys(root, jnp.asarray(run_ids)), mesh)
     run_params = _shard_first(run_params, mesh)
-    state = _shard_last(programs[0](keys, run_params), mesh)
-    return keys, state, run_params, programs
+    state = _shard_last(programs[0](keys_, run_params), mesh)
+    return keys_, state, run_params, programs
 
 
-def learner_keys(key, learner_ids):
-    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, learner_ids)
+learner_keys = keys.learner_keys
+
+
+def _check_learner_ids(learner_ids, num_learners):
+    if learner_ids is None:
+        return np.arange(num_learners, dtype=np.int32)
+    ids = np.asarray(learner_ids)
+    if ids.shape != (num_learners,) or not np.issubdtype(ids.dtype, np.integer):
+        raise ValueError(f"learner_ids must be ints of shape ({num_learners},), "
+                         f"got {ids.dtype} {ids.shape}")
+    if ids.min() < 0 or ids.max() >= 2 ** 31 - 2 ** 20:
+        raise ValueError("learner_ids must be non-negative and below 2**31 - 2**20")
+    return ids.astype(np.int32)
+
+
+def _check_count(name, value, allow_none=True):
+    if value is None and allow_none:
+        return None
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return int(value)
+
+
+def _chunks(n: int, chunk_size: int):
+    """[(lo, hi)]: ``n`` learners in equal chunks of at most ``chunk_size``."""
+    n_chunks = -(-n // chunk_size)
+    per = -(-n // n_chunks)
+    return [(c * per, min(n, (c + 1) * per)) for c in range(n_chunks)], per
 
 
 def train(key, config: Config | None = None, params: Params | None = None,
@@ -287,21 +355,23 @@ def train(key, config: Config | None = None, params: Params | None = None,
     """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
 
     Args:
-      key: int seed or PRNG key (the root of every learner's key).
-      config: static structure and protocol (default ``Config()``).
+      key: int seed or PRNG key, raw or typed (the root of every learner's key).
+      config: static structure and protocol (default ``fqjax.default_config(env)``;
+        for chase-ball that is ``Config()``).
       params: numeric hyperparameters; each leaf a scalar (shared) or with shape
-        ``(num_learners,)`` (default ``default_params(config)``).
+        ``(num_learners,)`` (default ``default_params(config, env)``). Environment
+        numbers come from ``params.env`` (None: the env's own, ``env.params``).
       num_learners: N.
-      env: the environment (default ``ChaseBall()``); its ``max_steps`` is the
-        trial length. Environment numbers come from ``params.env``.
+      env: the environment: an object with the protocol of :mod:`fqjax.env`, or a
+        name for :func:`fqjax.make_env` (default chase-ball); its ``max_steps`` is
+        the trial length.
       learner_ids: i32[N] ids whose keys ``fold_in(key, id)`` the learners use
         (default ``arange(N)``); learner i's results depend only on its id and
         params. Equal ids give equal random numbers (paired comparisons across
         configurations in one batch, as sweeps do).
       devices: the devices to split the learners across (default: all local
-        devices; on a CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=C``
-        before JAX starts gives C CPU devices, one per core, which runs faster
-        than one device). N is padded to a multiple of 16 x the device count
+        devices; ``import fqjax`` gives a CPU one device per core when JAX has
+        not started yet). N is padded to a multiple of 16 x the device count
         with extra learners whose results are dropped. Results do not depend on
         the device count or on N.
       chunk_size: learners per chunk (default 512 per device); chunks run one
@@ -312,41 +382,26 @@ def train(key, config: Config | None = None, params: Params | None = None,
         runner's last, smaller chunk). Results do not depend on it.
       callback: called as ``callback(block, BlockOutput)`` (NumPy) after each block.
     """
-    config = Config() if config is None else config
+    env = envcall.resolve(env)
+    if config is None:
+        from fqjax.partitions import default_config
+        config = default_config(env)
     if not isinstance(config, Config):
         raise TypeError(f"config must be fqjax.Config, got {type(config).__name__}")
-    if not isinstance(num_learners, (int, np.integer)) or isinstance(num_learners, bool) \
-            or num_learners < 1:
-        raise ValueError(f"num_learners must be a positive int, got {num_learners!r}")
-    num_learners = int(num_learners)
-    params = default_params(config) if params is None else params
-    env = ChaseBall() if env is None else env
+    num_learners = _check_count("num_learners", num_learners, allow_none=False)
+    params = Params() if params is None else params
     root = as_key(key)
-    pb = broadcast_params(params, num_learners)
-    _check_env(env, params, config)
-    if learner_ids is None:
-        ids = np.arange(num_learners, dtype=np.int32)
-    else:
-        ids = np.asarray(learner_ids)
-        if ids.shape != (num_learners,) or not np.issubdtype(ids.dtype, np.integer):
-            raise ValueError(f"learner_ids must be ints of shape ({num_learners},), "
-                             f"got {ids.dtype} {ids.shape}")
-        if ids.min() < 0 or ids.max() >= 2 ** 31 - 2 ** 20:
-            raise ValueError("learner_ids must be non-negative and below 2**31 - 2**20")
-        ids = ids.astype(np.int32)
-
+    _check_env(env, config)
+    pb = broadcast_params(params, num_learners, env)
+    ids = _check_learner_ids(learner_ids, num_learners)
     devices = list(jax.local_devices() if devices is None else devices)
-    if chunk_size is None:
-        chunk_size = CHUNK_PER_DEVICE * len(devices)
-    if not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
-        raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
-    if pad_to is not None and (not isinstance(pad_to, (int, np.integer)) or pad_to < 1):
-        raise ValueError(f"pad_to must be a positive int, got {pad_to!r}")
+    chunk_size = _check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
+    pad_to = _check_count("pad_to", pad_to)
+    from fqjax import cpu
+    cpu.warn_if_one_device(devices)
     # Learners run in chunks of at most chunk_size (all chunks the same shape, so
     # one compiled program); each chunk's state stays on the devices.
-    n_chunks = -(-num_learners // int(chunk_size))
-    per_chunk = -(-num_learners // n_chunks)
-    bounds = [(c * per_chunk, min(num_learners, (c + 1) * per_chunk)) for c in range(n_chunks)]
+    bounds, per_chunk = _chunks(num_learners, chunk_size)
     pb_host = jax.device_get(pb)
     runs = []
     for lo, hi in bounds:
@@ -359,8 +414,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
     for b in range(config.blocks):
         parts = []
         for (lo, hi), run in zip(bounds, runs):
-            keys, state, run_params, _ = run
-            run[1], out = block_all(keys, state, jnp.int32(b), run_params)
+            keys_, state, run_params, _ = run
+            run[1], out = block_all(keys_, state, jnp.int32(b), run_params)
             parts.append((hi - lo, out))
         host = [jax.device_get(tuple(o)) for _, o in parts]
         out = BlockOutput(*(np.concatenate([h[i][:n] for (n, _), h in zip(parts, host)])
@@ -374,11 +429,10 @@ def train(key, config: Config | None = None, params: Params | None = None,
         lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
                                     for x, (lo, hi) in zip(xs, bounds)]),
         *[jax.device_get(run[1]) for run in runs])
-    _, _, _, (_, _, test_all) = runs[0]
     last = outs[-1]
     if config.best == "retest":
-        pay, _ = jax.device_get(test_all(learner_keys(root, jnp.asarray(ids)),
-                                         jnp.asarray(last.winners), pb))
+        pay, _ = _evaluate(root, ids, last.winners, pb_host, config, env, devices, chunk_size,
+                           retest=True)
         score = pay.mean(-1)
     else:
         score = last.payoff
@@ -389,19 +443,58 @@ def train(key, config: Config | None = None, params: Params | None = None,
     cat = lambda name: np.concatenate([getattr(o, name) for o in outs], axis=1)  # noqa: E731
     return Result(payoff=cat("payoff"), success=cat("success"), steps=cat("steps"),
                   best_fcs=last.winners[rows, best_j], best_payoff=score[rows, best_j],
-                  state=state, config=config, params=jax.device_get(pb),
-                  key=np.asarray(root), learner_ids=ids)
+                  state=state, config=config, params=pb_host,
+                  key=np.asarray(root), learner_ids=ids, env=env)
 
 
-def test_fcs(result: Result, fcs=None, env=None):
-    """Greedy test of each learner's FCS (default: ``best_fcs``) from both test poses.
+def _evaluate(root, ids, winners, params_b, config: Config, env, devices, chunk_size,
+              retest=False):
+    """Greedy (payoff, success) ``[N, F, runs]`` of ``winners`` i32[N, F, rules], in
+    chunks of ``chunk_size`` learners, each padded and split across the devices."""
+    devices = tuple(devices)
+    program = _test_program(config, env, devices, retest)
+    mesh = _mesh(devices)
+    bounds, per = _chunks(len(ids), chunk_size)
+    pays, sucs = [], []
+    for lo, hi in bounds:
+        pad = _padding(hi - lo, devices, per)
+        run_ids = _pad_ids(ids[lo:hi], pad, int(ids.max()) + 1)
+        k = _shard_first(keys.learner_keys(root, jnp.asarray(run_ids)), mesh)
+        w = _shard_first(_pad_rows(np.asarray(winners[lo:hi], np.int32), pad), mesh)
+        p = _shard_first(_pad_rows(jax.tree.map(lambda x: x[lo:hi], params_b), pad), mesh)
+        pay, suc = jax.device_get(program(k, w, p))
+        pays.append(pay[:hi - lo])
+        sucs.append(suc[:hi - lo])
+    return np.concatenate(pays), np.concatenate(sucs)
 
-    Returns (payoff f32[N, 2], success bool[N, 2]) with key
-    ``fold_in(fold_in(learner_key, TAG_TEST), pose_index)``; noise on.
+
+def evaluate(result: Result, fcs=None, env=None, *, devices=None, chunk_size=None):
+    """Greedy test of each learner's FCS (default: ``best_fcs``) from every test start
+    of the env it was trained on (``result.env``; chase-ball: both poses), noise on.
+
+    Returns (payoff f32[N, runs], success bool[N, runs]); run i of learner n uses
+    key ``fqjax.keys.test_key(learner_key, i)``. Runs in chunks (default 512
+    learners per device) split across the devices, so memory is bounded by the
+    chunk.
     """
-    env = ChaseBall() if env is None else env
+    env = envcall.resolve(result.env if env is None else env)
     fcs = result.best_fcs if fcs is None else np.asarray(fcs)
-    _, _, test_all = _programs(result.config, env)
-    keys = learner_keys(jnp.asarray(result.key), jnp.asarray(result.learner_ids))
-    pay, suc = jax.device_get(test_all(keys, jnp.asarray(fcs)[:, None], result.params))
+    if fcs.shape != result.best_fcs.shape:
+        raise ValueError(f"fcs must have shape {result.best_fcs.shape}, got {fcs.shape}")
+    devices = list(jax.local_devices() if devices is None else devices)
+    chunk_size = _check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
+    params = result.params
+    if env is not result.env and params.env is not None and \
+            jax.tree.structure(params.env) != jax.tree.structure(env.params):
+        raise ValueError("evaluate: the env differs in kind from the one the result was "
+                         "trained on; its params do not fit")
+    pay, suc = _evaluate(jnp.asarray(result.key), np.asarray(result.learner_ids),
+                         np.asarray(fcs)[:, None], params, result.config, env, devices,
+                         chunk_size)
     return pay[:, 0], suc[:, 0]
+
+
+#: The first name of :func:`evaluate`, kept working. (pytest collects any ``test_*``
+#: function in a test module's namespace; ``__test__ = False`` keeps it out.)
+test_fcs = evaluate
+evaluate.__test__ = False

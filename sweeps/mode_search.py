@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fqjax.cli import use_all_cores
+import fqjax  # noqa: F401  (gives JAX one CPU device per core before it starts)
 
 VARIANTS = [
     {"credit": "all", "accuracy": "exp", "fitness_update": "plain"},
@@ -83,7 +83,6 @@ def main():
     ap.add_argument("--camera", choices=["both", "on", "off"], default=None,
                     help="camera model settings to run (default: both; on with --factorial)")
     args = ap.parse_args()
-    use_all_cores()
     import numpy as np
 
     from fqjax import io

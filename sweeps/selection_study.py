@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from fqjax.cli import use_all_cores
+import fqjax  # noqa: F401  (gives JAX one CPU device per core before it starts)
 
 
 def main():
@@ -21,11 +21,11 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/selection")
     args = ap.parse_args()
-    use_all_cores()
     import numpy as np
 
     import fqjax
-    from fqjax import io, stats
+    from fqjax import io
+    from fqjax.studies import stats
 
     rows, curves = [], {}
     for selection in ("paper", "xcs", "egreedy"):

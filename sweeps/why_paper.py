@@ -32,7 +32,7 @@ import argparse
 import json
 from pathlib import Path
 
-from fqjax.cli import use_all_cores
+import fqjax  # noqa: F401  (gives JAX one CPU device per core before it starts)
 
 #: The best confirmed sample of the GA-every-step search (docs/search_step/): its
 #: training payoff rises (0.03 -> 0.48) although its FCSs fail the test.
@@ -48,11 +48,11 @@ RUNS = (("paper, ν = 1 (default)", "paper", {}, {}),
 
 def wheel(fitness, p_mut):
     """Selection probabilities [N, rules, K] of the `paper` GA: roulette over the
-    fitness (guarded as `fqjax.ga.roulette` does), then mutation to a uniform
+    fitness (guarded as `fqjax.core.ga.roulette` does), then mutation to a uniform
     action with probability p_m."""
     import numpy as np
 
-    from fqjax import ga
+    from fqjax.core import ga
     w = np.asarray(ga.wheel_weights(np.moveaxis(fitness, -1, 1)), np.float64)
     w = np.moveaxis(w / w.sum(1, keepdims=True), 1, -1)
     return (1 - p_mut) * w + p_mut / w.shape[-1]
@@ -128,11 +128,10 @@ def main():
     ap.add_argument("--search", nargs="*", default=[],
                     help="mode_search JSON files of the paper mode, for panel (d)")
     args = ap.parse_args()
-    use_all_cores()
     import numpy as np
 
     import fqjax
-    from envs.chase_ball import COMMANDS
+    from fqjax_envs.chase_ball import COMMANDS
     from fqjax import io, plots
 
     summary, data = [], {}

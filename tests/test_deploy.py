@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 import fqjax
-from fqjax import deploy, fcs, rules
-from fqjax.fuzzy import firing_strengths
+from fqjax.core import fcs
+from fqjax.portable import deploy, rules
+from fqjax.core.fuzzy import firing_strengths
 
 CONFIGS = [{}, {"membership": "trapezoid", "tnorm": "min"}, {"membership": "gaussian"},
            {"inference": "max"},
@@ -114,7 +115,7 @@ def test_deploy_imports_without_jax(tmp_path, trained):
                 if name.split(".")[0] in ("jax", "jaxlib", "flax", "brax", "envs", "scipy"):
                     raise ImportError("blocked: " + name)
         sys.meta_path.insert(0, Block())
-        import fqjax.deploy as d
+        import fqjax.portable.deploy as d
         c = d.Controller(d.load({str(path)!r}))
         print(c.command([40.0, 0.1, -0.2]))
         assert "jax" not in sys.modules

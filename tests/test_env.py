@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from brax.envs.wrappers import training
 
-import envs
-from envs import PAPER_POSES, ChaseBall, EnvParams
+import fqjax_envs as envs
+from fqjax_envs import PAPER_POSES, ChaseBall, EnvParams
 
 DEG = math.pi / 180
 QUIET = EnvParams(motion_noise=0.0, heading_noise=0.0, sense_noise_d=0.0,

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import fqjax
-from fqjax import fcs, ga, sarsa
-from fqjax.fitness import update_fitness
-from fqjax.fuzzy import memberships
+from fqjax.core import fcs, ga, sarsa
+from fqjax.core.fitness import update_fitness
+from fqjax.core.fuzzy import memberships
 
 DEG = math.pi / 180
 WIDE = ((20.0, 60.0, 120.0), (-60 * DEG, 0.0, 60 * DEG), (-60 * DEG, 0.0, 60 * DEG))

@@ -9,8 +9,9 @@ import time
 import numpy as np
 import pytest
 
-from fqjax import io, results
-from fqjax import sweeps as sw
+from fqjax import io
+from fqjax.studies import results
+from fqjax.studies import sweeps as sw
 
 TINY = """
 [sweep]

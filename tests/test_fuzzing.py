@@ -9,8 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fqjax import deploy, results
-from fqjax import sweeps as sw
+from fqjax.portable import deploy
+from fqjax.studies import results
+from fqjax.studies import sweeps as sw
 
 GOOD_SWEEP = """[sweep]
 seeds = 4

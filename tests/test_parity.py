@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 import fqjax
-from envs import ChaseBall
+from fqjax_envs import ChaseBall
 from fqjax import reference as ref
+from fqjax.keys import TAG_GA_STEP
 from fqjax.learner import init, run_trial
 
 CONFIGS = {
@@ -32,7 +33,8 @@ def random_inputs(key, config, max_steps):
     u_ga = jax.random.uniform(k_ga, (3, m), jnp.float32)
     reset_noise = jax.random.normal(k_reset, (3,), jnp.float32)
     step_noise = jax.random.normal(k_noise, (max_steps, 5), jnp.float32)
-    u_step = jnp.stack([jax.random.uniform(jax.random.fold_in(k_ga, t + 1), (3, m), jnp.float32)
+    k_step = jax.random.fold_in(k_ga, TAG_GA_STEP)   # the GA's per-step stream (fqjax.keys)
+    u_step = jnp.stack([jax.random.uniform(jax.random.fold_in(k_step, t), (3, m), jnp.float32)
                         for t in range(max_steps)])
     return [np.asarray(x) for x in (u_ga, reset_noise, step_noise, u_step)]
 

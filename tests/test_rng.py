@@ -1,10 +1,10 @@
-"""fqjax.rng draws exactly jax.random's bits, for batches of learner-last keys."""
+"""fqjax.core.rng draws exactly jax.random's bits, for batches of learner-last keys."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fqjax import rng
+from fqjax.core import rng
 
 
 def keys(n=40, seed=3):

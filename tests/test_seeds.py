@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from fqjax import seeds, stats
-from fqjax import sweeps as sw
+from fqjax.studies import seeds, stats
+from fqjax.studies import sweeps as sw
 
 
 def test_probability_of_improvement_matches_all_pairs():
@@ -56,7 +56,7 @@ def test_study_file_and_errors():
 
 def test_seed_study_report_and_plots(tmp_path):
     pytest.importorskip("matplotlib")
-    from fqjax.sweep_plots import plot
+    from fqjax.studies.plots import plot
     spec = seeds.study(12, chunk=8, set={"blocks": 2, "trials_per_block": 2},
                        vs={"selection": "egreedy"})
     sw.run(spec, tmp_path)

@@ -1,7 +1,7 @@
 """Intervals across learners."""
 import numpy as np
 
-from fqjax.stats import bootstrap_mean_ci, wilson_ci
+from fqjax.studies.stats import bootstrap_mean_ci, wilson_ci
 
 
 def test_bootstrap_ci_covers_the_mean_and_shrinks_with_n():

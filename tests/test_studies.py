@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import fqjax
-from fqjax import ga
+from fqjax.core import ga
 
 
 def _script(name):

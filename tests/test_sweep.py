@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fqjax import results
-from fqjax import sweeps as sw
+from fqjax.studies import results
+from fqjax.studies import sweeps as sw
 
 TINY = """
 [sweep]
@@ -86,7 +86,7 @@ def test_kill_and_resume_gives_identical_results(tmp_path):
     assert (a / "out" / "summary.csv").read_text() == (b / "out" / "summary.csv").read_text()
     table = results.read_results(b / "out")
     assert set(table) >= {"config_id", "selection", "env.camera", "nu", "seed", "block",
-                          "payoff", "success", "test_both"}
+                          "payoff", "success", "test_all"}
     assert len(table["seed"]) == 6 * 6 * 2       # 2 blocks per learner
     leftovers = [p for p in (b / "out").rglob(".*") if p.is_file()]
     assert not leftovers, leftovers
@@ -150,13 +150,13 @@ def test_parquet_tables_match_the_csv(tmp_path):
         (tmp_path / f"{name}.parquet").rename(tmp_path / f"{name}.parquet.off")
         csv = results.read_results(tmp_path, name)
         assert set(pq) == set(csv)
-        for col in ("config_id", "seed", "test_both", "block" if name == "results" else "seed"):
+        for col in ("config_id", "seed", "test_all", "block" if name == "results" else "seed"):
             np.testing.assert_array_equal(pq[col].astype(np.int64), csv[col])
         key = "payoff" if name == "results" else "final_payoff"
         np.testing.assert_allclose(pq[key], csv[key], rtol=1e-6)
         np.testing.assert_array_equal(pq["nu"].astype(float), csv["nu"])
     pytest.importorskip("matplotlib")
-    from fqjax.sweep_plots import plot
+    from fqjax.studies.plots import plot
     names = {p.name for p in plot(tmp_path)}          # TINY has a 2-D grid
     assert names == {"curves.png", "heatmap_selection_env.camera.png",
                      "final_distribution.png"}

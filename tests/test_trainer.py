@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import fqjax
-from envs import ChaseBall
+import fqjax_envs
+from fqjax_envs import ChaseBall
 from fqjax.learner import init, run_trial
 from fqjax.trainer import _programs
 
@@ -69,7 +70,7 @@ def test_same_seed_same_result_and_other_seed_differs(result):
 
 
 def test_no_recompilation_on_second_call(result):
-    _, block_all, _ = _programs(CFG, ChaseBall())
+    _, block_all = _programs(CFG, ChaseBall())
     before = block_all._cache_size()
     fqjax.train(3, CFG, fqjax.default_params().replace(alpha=0.3), num_learners=7)
     assert block_all._cache_size() == before
@@ -171,8 +172,16 @@ def test_bad_train_arguments():
         fqjax.train(0, CFG, num_learners=0)
     with pytest.raises(ValueError, match="learner_ids"):
         fqjax.train(0, CFG, num_learners=2, learner_ids=[1, -1])
-    with pytest.raises(ValueError, match="params.env"):
-        fqjax.train(0, CFG, num_learners=1, env=ChaseBall(params=fqjax.Params().env.replace(fov=0.2)))
+    with pytest.raises(ValueError, match="start schedule"):
+        fqjax.train(0, CFG, num_learners=1, env=ChaseBall(start="random"))
+
+
+def test_env_params_of_the_env_object_are_honoured():
+    """ChaseBall(params=...) with default learner params trains on those numbers."""
+    env = ChaseBall(params=fqjax_envs.EnvParams(fov=0.2))
+    r = fqjax.train(0, CFG, num_learners=2, env=env)
+    np.testing.assert_allclose(r.params.env.fov, [0.2, 0.2])
+    assert r.env is env
 
 
 def chase_fcs(config):

@@ -2,7 +2,7 @@
 import jax
 import numpy as np
 
-from envs import trig
+from fqjax_envs import trig
 
 
 def test_sincos_accuracy():

@@ -44,9 +44,15 @@ def max_rule(phi, winners):
     return jnp.sum(jnp.where(top, winners, 0), axis=0).astype(jnp.int32)
 
 
+def blend_weights(phi, winners_onehot):
+    """``f32[actions]``: each command's share of the FCS's output, ``sum_m phi_m [w_m = k]``
+    (sums to 1); the env mixes its commands by them (``inference="blend"``)."""
+    return jnp.sum(phi[:, None] * winners_onehot, axis=0)
+
+
 def blend(phi, winners_onehot, v, w):
     """phi-weighted mean (v, w) of the winners' command velocities (FQL, continuous)."""
-    weights = jnp.sum(phi[:, None] * winners_onehot, axis=0)
+    weights = blend_weights(phi, winners_onehot)
     return jnp.sum(weights * v, axis=0), jnp.sum(weights * w, axis=0)
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from fqjax.plots import _pyplot, _save
-from fqjax.results import read_results
+from fqjax.studies.results import read_results
 
 PER_FIGURE = 8   # curves per figure; more configurations make more figures
 
@@ -47,7 +47,7 @@ def plot(out, fmt: str = "png"):
     summary = read_results(out, "summary")
     learners = read_results(out, "learners")
     axes = _axes(summary, {"config_id", "learners", "final_payoff", "final_payoff_lo",
-                           "final_payoff_hi", "final_payoff_iqm", "p_success_both", "p_lo",
+                           "final_payoff_hi", "final_payoff_iqm", "p_success_all", "p_lo",
                            "p_hi"})
     labels = _labels(summary, axes)
     cids = sorted(labels)
@@ -116,10 +116,10 @@ def _heatmaps(out, plt, summary, axes, fmt):
                 row = _match(summary, axes, {ka: a, kb: b})
                 if row is not None:
                     pay[i, j] = summary["final_payoff"][row]
-                    suc[i, j] = summary["p_success_both"][row]
+                    suc[i, j] = summary["p_success_all"][row]
         fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
         for ax, z, title in ((axs[0], pay, "final-block payoff (mean)"),
-                             (axs[1], suc, "P(behind the ball from both poses)")):
+                             (axs[1], suc, "P(success from every test start)")):
             im = ax.imshow(z, origin="lower", cmap="viridis", vmin=0,
                            vmax=max(0.01, np.nanmax(z)),
                            aspect="auto")
@@ -144,12 +144,12 @@ def _heatmaps(out, plt, summary, axes, fmt):
 def _distribution(out, plt, learners, labels, fmt):
     cids = sorted(labels)
     data = [learners["final_payoff"][learners["config_id"] == c].astype(float) for c in cids]
-    rates = [float(learners["test_both"][learners["config_id"] == c].mean()) for c in cids]
+    rates = [float(learners["test_all"][learners["config_id"] == c].mean()) for c in cids]
     if len(cids) <= 3:        # a seed study: histograms say more than violins
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for c, d, r in zip(cids, data, rates):
             ax.hist(d, bins=50, range=(0, 1), histtype="step", lw=1.5, density=True,
-                    label=f"{labels[c]} ({len(d):,} learners; both poses {100 * r:.1f}%)")
+                    label=f"{labels[c]} ({len(d):,} learners; all test starts {100 * r:.1f}%)")
         ax.set(xlabel="final-block payoff per learner", ylabel="density", xlim=(0, 1))
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
@@ -169,8 +169,8 @@ def _distribution(out, plt, learners, labels, fmt):
         ax.set_xticklabels([labels[c] for c in cids], rotation=30, ha="right", fontsize=8)
         ax.set(ylabel="final-block payoff per learner", ylim=(0, 1.08))
         ax.grid(alpha=0.3, axis="y")
-        ax.set_title(f"{out.name}: final performance (numbers: behind the ball from both "
-                     "poses)", fontsize=10)
+        ax.set_title(f"{out.name}: final performance (numbers: success from all test "
+                     "starts)", fontsize=10)
     path = out / "plots" / f"final_distribution.{fmt}"
     _save(fig, path, fmt)
     plt.close(fig)

@@ -11,10 +11,10 @@ import json
 
 import numpy as np
 
-from fqjax import stats
+from fqjax.studies import stats
 from fqjax.config import Config, default_params
-from fqjax.results import read_results
-from fqjax.sweeps import SweepError, parse
+from fqjax.studies.results import read_results
+from fqjax.studies.sweeps import SweepError, parse
 
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 
@@ -42,27 +42,33 @@ def _toml(value):
     return json.dumps(value) if not isinstance(value, bool) else str(value).lower()
 
 
-def _base_value(key, set_kw):
+def _base_value(key, set_kw, env="chase_ball"):
+    """The base configuration's value of ``key`` (``set_kw``'s, or the default)."""
     if key in set_kw:
         return set_kw[key]
-    fields = {f.name: f for f in dataclasses.fields(Config)}
-    if key in fields:
-        return fields[key].default
-    params = default_params()
+    from fqjax.env import make_env
+    from fqjax.partitions import default_config
+    env_obj = make_env(env)
+    config = default_config(env_obj)
+    if key in {f.name for f in dataclasses.fields(Config)}:
+        return getattr(config, key)
+    params = default_params(config, env_obj)
     target, name = (params.env, key[4:]) if key.startswith("env.") else (params, key)
     if not hasattr(target, name) or name == "env":
         raise SweepError(f"--vs: unknown key {key!r} (Config fields, Params fields, "
                          "or env.NAME)")
-    value = np.asarray(getattr(target, name)).item()
-    return bool(value) if name == "camera" else value
+    value = np.asarray(getattr(target, name))
+    return bool(value) if value.dtype == bool else value.item()
 
 
-def study_toml(learners: int, seed: int = 0, chunk: int = 2048, set=None, vs=None) -> str:
-    """The sweep file of a seed study: ``set`` (a dict) changes the base config,
-    ``vs`` (a dict) names the second configuration by what differs."""
+def study_toml(learners: int, seed: int = 0, chunk: int = 2048, set=None, vs=None,
+               env_name: str = "chase_ball") -> str:
+    """The sweep file of a seed study of ``env``: ``set`` (a dict) changes the base
+    config, ``vs`` (a dict) names the second configuration by what differs."""
     set_kw, vs_kw = dict(set or {}), dict(vs or {})
     cfg_fields = {f.name for f in dataclasses.fields(Config)}
     lines = ["# a seed study (fqjax seeds)", "[sweep]", 'name = "seeds"',
+             f"env = {_toml(env_name)}",
              f"seeds = {learners}", f"seed = {seed}", f"chunk = {chunk}"]
     config = {k: v for k, v in set_kw.items() if k in cfg_fields}
     params = {k: v for k, v in set_kw.items() if k not in cfg_fields and not k.startswith("env.")}
@@ -71,18 +77,27 @@ def study_toml(learners: int, seed: int = 0, chunk: int = 2048, set=None, vs=Non
         if kw:
             lines += [f"[{table}]", *(f"{k} = {_toml(v)}" for k, v in kw.items())]
     if vs_kw:
-        lines += ["[[grid]]", *(f'"{k}" = [{_toml(_base_value(k, set_kw))}]' for k in vs_kw)]
+        lines += ["[[grid]]", *(f'"{k}" = [{_toml(_base_value(k, set_kw, env_name))}]'
+                                for k in vs_kw)]
         lines += ["[[grid]]", *(f'"{k}" = [{_toml(v)}]' for k, v in vs_kw.items())]
     return "\n".join(lines) + "\n"
 
 
-def study(learners: int, seed: int = 0, chunk: int = 2048, set=None, vs=None):
-    """Parses (and so checks) a seed study; returns the :class:`fqjax.sweeps.Sweep`."""
+def study(learners: int, seed: int = 0, chunk: int = 2048, set=None, vs=None,
+          env: str = "chase_ball"):
+    """Parses (and so checks) a seed study of ``env`` (a name for ``fqjax.make_env``);
+    returns the :class:`fqjax.studies.sweeps.Sweep`. ``vs`` must change something:
+    a comparison of the base with itself is refused."""
     if not isinstance(learners, int) or isinstance(learners, bool) or learners < 2:
         raise SweepError(f"learners must be an int >= 2, got {learners!r}")
-    if vs and set and all(set.get(k) == v for k, v in vs.items()):
-        raise SweepError(f"--vs {vs} changes nothing against the base configuration")
-    return parse(study_toml(learners, seed, chunk, set, vs), "seeds")
+    if not isinstance(env, str):
+        raise SweepError(f"env must be a name (fqjax.make_env), got {env!r}")
+    spec = parse(study_toml(learners, seed, chunk, set, vs, env), "seeds")
+    if vs and len(spec.configs) < 2:
+        base = {k: _base_value(k, dict(set or {}), env) for k in vs}
+        raise SweepError(f"--vs {dict(vs)} changes nothing: the base configuration already "
+                         f"has {base}")
+    return spec
 
 
 def report(out) -> dict:
@@ -91,14 +106,14 @@ def report(out) -> dict:
     t = read_results(out, "learners")
     cids = sorted(set(t["config_id"].tolist()))
     axes = [k for k in t if k not in ("config_id", "seed", "final_payoff", "final_success",
-                                      "test_both")]
+                                      "test_all")]
     rep = {"configs": []}
     by = {}
     for cid in cids:
         sel = t["config_id"] == cid
         order = np.argsort(t["seed"][sel], kind="stable")
         x = t["final_payoff"][sel][order].astype(np.float64)
-        both = t["test_both"][sel][order].astype(np.int64)
+        both = t["test_all"][sel][order].astype(np.int64)
         by[cid] = (t["seed"][sel][order], x, both)
         mean, lo, hi = stats.bootstrap_mean_ci(x)
         rate, rlo, rhi = stats.wilson_ci(int(both.sum()), both.size)
@@ -110,7 +125,7 @@ def report(out) -> dict:
                              "quantiles": dict(zip(map(str, QUANTILES),
                                                    np.quantile(x, QUANTILES).tolist()))},
             "histogram": {"edges": edges.tolist(), "counts": counts.tolist()},
-            "p_success_both": {"rate": rate, "ci95": [rlo, rhi]}})
+            "p_success_all": {"rate": rate, "ci95": [rlo, rhi]}})
     if len(cids) == 2:
         (sa, xa, ba), (sb, xb, bb) = by[cids[0]], by[cids[1]]
         paired = sa.shape == sb.shape and bool((sa == sb).all())
@@ -123,7 +138,7 @@ def report(out) -> dict:
         rep["comparison"] = {
             "a": int(cids[0]), "b": int(cids[1]), "paired": paired,
             "final_payoff_difference": {"mean": d_pay[0], "ci95": list(d_pay[1:])},
-            "p_success_both_difference": {"mean": d_suc[0], "ci95": list(d_suc[1:])},
+            "p_success_all_difference": {"mean": d_suc[0], "ci95": list(d_suc[1:])},
             "probability_of_improvement": dict(zip(
                 ("p", "ci95_low", "ci95_high"), stats.probability_of_improvement(xa, xb)))}
     return rep
@@ -145,14 +160,14 @@ def format_report(rep: dict) -> str:
     lines = []
     for c in rep["configs"]:
         label = ", ".join(f"{k}={v}" for k, v in c["values"].items()) or "base"
-        fp, ps = c["final_payoff"], c["p_success_both"]
+        fp, ps = c["final_payoff"], c["p_success_all"]
         q = fp["quantiles"]
         lines += [f"config {c['config_id']} ({label}): {c['learners']} learners",
                   f"  final-block payoff  mean {fp['mean']:.4f} [{fp['ci95'][0]:.4f}, "
                   f"{fp['ci95'][1]:.4f}]",
                   "  quantiles           " + "  ".join(
                       f"{float(k) * 100:g}%: {v:.3f}" for k, v in q.items()),
-                  f"  behind the ball from both poses: {ps['rate']:.4f} "
+                  f"  success from all test starts (chase-ball: both poses): {ps['rate']:.4f} "
                   f"[{ps['ci95'][0]:.4f}, {ps['ci95'][1]:.4f}]",
                   "  histogram of final payoff (0-1, 10 bins):"]
         top = max(c["histogram"]["counts"]) or 1
@@ -160,13 +175,13 @@ def format_report(rep: dict) -> str:
             lines.append(f"    {lo:.1f}-{lo + 0.1:.1f} {'#' * round(40 * n / top):<40} {n}")
     cmp = rep.get("comparison")
     if cmp:
-        d, s, p = (cmp["final_payoff_difference"], cmp["p_success_both_difference"],
+        d, s, p = (cmp["final_payoff_difference"], cmp["p_success_all_difference"],
                    cmp["probability_of_improvement"])
         lines += [f"config {cmp['b']} - config {cmp['a']} "
                   f"({'paired: same seeds' if cmp['paired'] else 'independent'}):",
                   f"  final payoff difference      {d['mean']:+.4f} [{d['ci95'][0]:+.4f}, "
                   f"{d['ci95'][1]:+.4f}]",
-                  f"  P(success both) difference   {s['mean']:+.4f} [{s['ci95'][0]:+.4f}, "
+                  f"  P(success all) difference    {s['mean']:+.4f} [{s['ci95'][0]:+.4f}, "
                   f"{s['ci95'][1]:+.4f}]",
                   f"  probability of improvement   {p['p']:.4f} [{p['ci95_low']:.4f}, "
                   f"{p['ci95_high']:.4f}]  (P(a learner of {cmp['b']} ends above one of "

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from fqjax import rng
+from fqjax.core import rng
 from fqjax.config import Config
 
 

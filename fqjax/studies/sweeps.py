@@ -3,6 +3,7 @@
 A sweep file::
 
     [sweep]
+    env = "chase_ball"  # the task (fqjax.make_env: chase_ball or a gymnax id)
     seeds = 1000        # learners per configuration (the same seeds for every one)
     seed = 0            # root key
     chunk = 2048        # learners per chunk: the unit of work and of resume
@@ -23,7 +24,9 @@ A sweep file::
     gamma = {low = 0.5, high = 0.99}
 
 Grid keys name a ``Config`` field (static: one compiled program per distinct
-config), a ``Params`` field, or ``env.NAME``. Everything is checked before anything
+config), a ``Params`` field, or ``env.NAME`` (a number of the env's params). The
+base config is ``fqjax.default_config(env)`` (partitions from the env's inputs)
+changed by ``[config]``. Everything is checked before anything
 compiles; errors name the key. ``run_sweep`` groups configurations that share
 static structure, runs each group's learners (configs x seeds, params batched) in
 fixed-size chunks, and writes each finished chunk atomically, so re-running on
@@ -43,7 +46,7 @@ import numpy as np
 from fqjax import io
 from fqjax.config import MODES, Config, Params, default_params, validate_params
 
-_SWEEP_KEYS = {"seeds": int, "seed": int, "chunk": int, "name": str}
+_SWEEP_KEYS = {"seeds": int, "seed": int, "chunk": int, "name": str, "env": str}
 _CONFIG_FIELDS = {f.name: f.type for f in dataclasses.fields(Config)}
 _PARAM_FIELDS = [f.name for f in dataclasses.fields(Params) if f.name != "env"]
 
@@ -60,15 +63,13 @@ class Sweep:
     chunk: int
     configs: list      # [(config_id, {axis: value}, Config, Params)]
     source: str
-
-
-def _param_names():
-    from envs.chase_ball import EnvParams
-    return set(_PARAM_FIELDS), {f.name for f in dataclasses.fields(EnvParams)}
+    env: object = None   # the environment (an fqjax env object)
 
 
 def _apply(config_kw, params, key, value, where):
-    learner, env = _param_names()
+    learner = set(_PARAM_FIELDS)
+    env = {f.name for f in dataclasses.fields(params.env)} if dataclasses.is_dataclass(
+        params.env) else set()
     if key in _CONFIG_FIELDS:
         if key == "centers" and "grid" in where:
             raise SweepError(f"{where}: centers cannot be a grid axis; set them in [config]")
@@ -87,6 +88,10 @@ def _apply(config_kw, params, key, value, where):
     if key.startswith("env.") and key[4:] in env:
         if isinstance(value, (list, dict, str)):
             raise SweepError(f"{where}: {key} must be a number or bool, got {value!r}")
+        want_bool = np.asarray(getattr(params.env, key[4:])).dtype == bool
+        if isinstance(value, bool) != want_bool:
+            raise SweepError(f"{where}: {key} must be a {'bool' if want_bool else 'number'}, "
+                             f"got {value!r}")
         return params.replace(env=params.env.replace(**{key[4:]: value}))
     if key in learner:
         if isinstance(value, (list, dict, str, bool)):
@@ -118,7 +123,15 @@ def parse(text: str, source: str = "<string>") -> Sweep:
             raise SweepError(f"{source}: [sweep] {k} must be in [1, 2^31), got {v}")
     if not 0 <= head.get("seed", 0) < 2 ** 32:
         raise SweepError(f"{source}: [sweep] seed must be in [0, 2^32), got {head['seed']}")
-    base_kw, base_params = {}, default_params()
+    env_name = head.get("env", "chase_ball")
+    try:
+        from fqjax.env import make_env
+        env = make_env(env_name)
+    except (ValueError, TypeError) as err:
+        raise SweepError(f"{source}: [sweep] env: {err}") from None
+    from fqjax.partitions import default_config
+    base_config = default_config(env)
+    base_kw, base_params = {}, default_params(base_config, env)
     for k, v in doc.get("config", {}).items():
         base_params = _apply(base_kw, base_params, k, v, f"{source}: [config]")
         if k not in _CONFIG_FIELDS:
@@ -178,13 +191,13 @@ def parse(text: str, source: str = "<string>") -> Sweep:
         for k, v in point.items():
             params = _apply(kw, params, k, v, f"{source}: [[grid]] {k} = {v!r}")
         try:
-            config = Config(**kw)
-            validate_params(params)
+            config = base_config.replace(**kw)
+            validate_params(params, env=env)
         except (ValueError, TypeError) as err:
             raise SweepError(f"{source}: configuration {point}: {err}") from None
         configs.append((cid, point, config, params))
     return Sweep(name=head.get("name", Path(source).stem), seeds=seeds, seed=head.get("seed", 0),
-                 chunk=chunk, configs=configs, source=text)
+                 chunk=chunk, configs=configs, source=text, env=env)
 
 
 def load(path) -> Sweep:
@@ -240,8 +253,9 @@ def run(sweep: Sweep, out, progress=None, process=None):
     """
     import jax
 
-    from fqjax import results
-    from fqjax.trainer import CHUNK_PER_DEVICE, test_fcs, train
+    from fqjax.env import spec as env_spec
+    from fqjax.studies import results
+    from fqjax.trainer import CHUNK_PER_DEVICE, evaluate, train
     index, count = _process() if process is None else process
     if not 0 <= index < count:
         raise SweepError(f"process index {index} is outside 0..{count - 1}")
@@ -270,9 +284,9 @@ def run(sweep: Sweep, out, progress=None, process=None):
         if not path.exists():
             # Every chunk padded to one shape: one compiled program per group.
             r = train(sweep.seed, config, _stack_params(sweep, learners), len(learners),
-                      learner_ids=[s for _, s in learners], chunk_size=trainer_chunk,
-                      pad_to=trainer_chunk)
-            _, suc = test_fcs(r)
+                      env=sweep.env, learner_ids=[s for _, s in learners],
+                      chunk_size=trainer_chunk, pad_to=trainer_chunk)
+            _, suc = evaluate(r, chunk_size=trainer_chunk)
             results.write_chunk(path, cols, points, learners, r.block_mean("payoff"),
                                 r.block_mean("success"), suc.all(axis=1))
             steps = int(r.steps.sum())
@@ -284,7 +298,8 @@ def run(sweep: Sweep, out, progress=None, process=None):
         return None          # other processes still run those chunks
     import jaxlib
     manifest = {
-        "sweep": sweep.name, "configs": len(sweep.configs), "seeds": sweep.seeds,
+        "sweep": sweep.name, "env": env_spec(sweep.env),
+        "configs": len(sweep.configs), "seeds": sweep.seeds,
         "chunks": len(work), "chunk": sweep.chunk, "fqjax": __import__("fqjax").__version__,
         "jax": jax.__version__, "jaxlib": jaxlib.__version__,
         "device_kind": jax.local_devices()[0].device_kind,

@@ -6,15 +6,16 @@ A sweep folder holds::
     chunks/gGGG_cCCCCC.csv   one per finished work unit, written atomically,
                       ending in a line "#rows=N sha256=H" over everything above it
     results.csv       tidy: one row per learner per block (config_id, every swept
-                      value, seed, block, payoff, success, test_both)
-    learners.csv      one row per learner: final-block payoff and success, test_both
+                      value, seed, block, payoff, success, test_all)
+    learners.csv      one row per learner: final-block payoff and success, test_all
     curves.csv        per config and block: mean payoff and success with 95% CIs
-    summary.csv       per config: final payoff (mean, CI, IQM), P(success both poses)
+    summary.csv       per config: final payoff (mean, CI, IQM), P(success from all test starts)
     *.parquet         results and learners as Parquet too, when pyarrow is installed
     manifest.json     versions, devices, times
 
-``test_both`` is 1 when the learner's best FCS of the last block gets behind the
-ball from both test poses. Every table is a pure function of the chunk files and
+``test_all`` is 1 when the learner's best FCS of the last block succeeds in the
+greedy test from every test start of the env (chase-ball: gets behind the ball
+from both poses; a gymnax task: all of its random test starts). Every table is a pure function of the chunk files and
 is written atomically, after every chunk has been checked, so an interrupted or
 resumed sweep gives byte-identical tables.
 """
@@ -28,7 +29,7 @@ import numpy as np
 
 from fqjax import io
 
-FIXED = ("seed", "block", "payoff", "success", "test_both")
+FIXED = ("seed", "block", "payoff", "success", "test_all")
 _TABLES = ("results", "learners", "curves", "summary")
 
 
@@ -128,11 +129,11 @@ def _learners_table(out, cols, points, per):
             rows.append([cid, *_values(points, cid, cols), int(s), float(e["pay"][i, -1]),
                          float(e["suc"][i, -1]), int(e["both"][i])])
     io.write_csv(out / "learners.csv", ["config_id", *cols, "seed", "final_payoff",
-                                        "final_success", "test_both"], rows)
+                                        "final_success", "test_all"], rows)
 
 
 def _curves_table(out, cols, points, per):
-    from fqjax.stats import bootstrap_mean_ci
+    from fqjax.studies.stats import bootstrap_mean_ci
     rows = []
     for cid, e in per.items():
         pay, suc = bootstrap_mean_ci(e["pay"]), bootstrap_mean_ci(e["suc"])
@@ -147,7 +148,7 @@ def _curves_table(out, cols, points, per):
 def _summary_table(out, cols, points, per):
     from scipy.stats import trim_mean
 
-    from fqjax.stats import bootstrap_mean_ci, wilson_ci
+    from fqjax.studies.stats import bootstrap_mean_ci, wilson_ci
     rows = []
     for cid, e in per.items():
         x = e["pay"][:, -1].astype(np.float64)
@@ -157,7 +158,7 @@ def _summary_table(out, cols, points, per):
                      float(trim_mean(x, 0.25)), rate, rlo, rhi])
     io.write_csv(out / "summary.csv",
                  ["config_id", *cols, "learners", "final_payoff", "final_payoff_lo",
-                  "final_payoff_hi", "final_payoff_iqm", "p_success_both", "p_lo", "p_hi"],
+                  "final_payoff_hi", "final_payoff_iqm", "p_success_all", "p_lo", "p_hi"],
                  rows)
 
 
@@ -181,7 +182,7 @@ def _parquet(out, cols, points):
     arrow = {"bool": pa.bool_(), "float": pa.float64(), "str": pa.string()}
     types = {a: arrow[_axis_kind(points, a)] for a in cols}
     types |= {"config_id": pa.int32(), "seed": pa.int32(), "block": pa.int16(),
-              "payoff": pa.float32(), "success": pa.float32(), "test_both": pa.int8(),
+              "payoff": pa.float32(), "success": pa.float32(), "test_all": pa.int8(),
               "final_payoff": pa.float32(), "final_success": pa.float32()}
     for name in ("results", "learners"):
         reader = pcsv.open_csv(

@@ -1,26 +1,46 @@
 """Learned rules people can read: rule tables, portable files, population summaries.
 
-NumPy only (no JAX), so it also works on the output of ``fqjax.deploy.load``.
+NumPy only (no JAX), so it also works on the output of ``fqjax.portable.deploy.load``.
 """
 from __future__ import annotations
 
 import dataclasses
 import io as _io
+import re
 
 import numpy as np
 
-from fqjax import deploy
+from fqjax.portable import deploy
+
+
+def _plain(x):
+    x = np.asarray(x)
+    return bool(x) if x.dtype == bool else x.item()
 
 
 def fcs_dict(result, i: int) -> dict:
-    """The portable-file content of learner ``i``'s best FCS of the last block."""
-    c = result.config
+    """The portable-file content of learner ``i``'s best FCS of the last block: the
+    partitions with the env's names, the rules, the config, learner i's params and
+    the env it was trained on (its ``make_env`` spec and learner i's env numbers)."""
+    import jax  # a Result comes from the trainer, so JAX is there
+
+    from fqjax.config import env_leaves
+    from fqjax.env import resolve, spec
+    c, env = result.config, resolve(result.env)
+    learner = {f.name: _plain(np.asarray(getattr(result.params, f.name))[i])
+               for f in dataclasses.fields(result.params) if f.name != "env"}
+    env_numbers = {path[4:]: _plain(np.asarray(x)[i]) for path, x in env_leaves(
+        jax.device_get(result.params.env))}
+    labels = [deploy.set_labels(len(row), j, getattr(env, "set_labels", None))
+              for j, row in enumerate(c.centers)]
     return deploy.to_dict(
         c.centers, c.membership, c.tnorm, c.plateau, dataclasses.asdict(c),
         winners=result.best_fcs[i], q=result.state.q[i], dq=result.state.dq[i],
         fitness=result.state.fitness[i], fired=result.state.fired[i],
         meta={"learner_id": int(result.learner_ids[i]), "key": np.asarray(result.key).tolist(),
-              "best_payoff": float(result.best_payoff[i])})
+              "best_payoff": float(result.best_payoff[i])},
+        inputs=list(env.obs_names), commands=list(env.command_names), labels=labels,
+        env={"spec": spec(env), "params": env_numbers}, params=learner)
 
 
 def save_fcs(path, result, i: int):
@@ -29,12 +49,14 @@ def save_fcs(path, result, i: int):
 
 
 def _score(fcs: deploy.FCS):
-    """Each individual's selection score in the FCS's own selection mode."""
+    """Each individual's selection score in the FCS's own selection mode (``xcs``:
+    fitness x shifted q with the learner's own ``xcs_eps``, as ``fqjax.core.ga``)."""
     selection = fcs.config.get("selection", "paper")
     if selection == "egreedy":
         return fcs.q
     if selection == "xcs":
-        return fcs.fitness * (fcs.q - fcs.q.min(axis=1, keepdims=True) + 0.01)
+        eps = np.float32((fcs.params or {}).get("xcs_eps", 0.01))
+        return fcs.fitness * (fcs.q - fcs.q.min(axis=1, keepdims=True) + eps)
     return fcs.fitness
 
 
@@ -46,7 +68,7 @@ def rule_table(fcs: deploy.FCS, sort: str | None = None):
     descending.
     """
     sizes = [len(c) for c in fcs.centers]
-    labels = [deploy.set_labels(n, i) for i, n in enumerate(sizes)]
+    labels = fcs.labels
     score = _score(fcs)
     rows = []
     for m in range(fcs.num_rules):
@@ -56,13 +78,13 @@ def rule_table(fcs: deploy.FCS, sort: str | None = None):
             rest //= n
         idx = idx[::-1]
         cond = " AND ".join(f"{name} is {labels[i][j]}"
-                            for i, (name, j) in enumerate(zip(deploy.INPUTS, idx)))
+                            for i, (name, j) in enumerate(zip(fcs.inputs, idx)))
         w = int(fcs.winners[m])
         others = [k for k in np.argsort(-score[m], kind="stable") if k != w]
-        rows.append({"rule": m, "if": cond, "then": deploy.COMMANDS[w],
+        rows.append({"rule": m, "if": cond, "then": fcs.commands[w],
                      "q": float(fcs.q[m, w]), "dq": float(fcs.dq[m, w]),
                      "fitness": float(fcs.fitness[m, w]), "fired": int(fcs.fired[m]),
-                     "runner_up": deploy.COMMANDS[int(others[0])]})
+                     "runner_up": fcs.commands[int(others[0])] if others else ""})
     if sort is not None:
         if sort not in ("fitness", "q", "dq", "fired", "rule"):
             raise ValueError(f"sort must be one of fitness, q, dq, fired, rule; got {sort!r}")
@@ -91,10 +113,11 @@ def format_table(rows, fmt: str = "text") -> str:
                    f"runner-up {r['runner_up']})\n" for r in rows)
 
 
-def population_summary(best_fcs):
-    """``i32[rules, actions]``: how many learners' best FCS picks each command per rule."""
+def population_summary(best_fcs, num_actions: int | None = None):
+    """``i32[rules, actions]``: how many learners' best FCS picks each command per rule
+    (``num_actions`` default: chase-ball's 6, or more if a winner needs it)."""
     best_fcs = np.asarray(best_fcs)
-    k = len(deploy.COMMANDS)
+    k = num_actions or max(len(deploy.COMMANDS), int(best_fcs.max(initial=0)) + 1)
     return np.stack([np.bincount(best_fcs[:, m], minlength=k) for m in range(best_fcs.shape[1])])
 
 
@@ -116,8 +139,10 @@ def to_fll(fcs: deploy.FCS, name: str = "fqjax_fcs") -> str:
     num = lambda v: f"{float(v):.9g}"  # noqa: E731
     lines = [f"Engine: {name}",
              "description: exported by fqjax: ABFQL fuzzy classifier system (fuzzy vote)"]
-    for i, (var, c) in enumerate(zip(deploy.INPUTS, fcs.centers)):
-        labels = deploy.set_labels(len(c), i)
+    ident = _fll_names(fcs)
+    for i, (var, c) in enumerate(zip(fcs.inputs, fcs.centers)):
+        var = ident[var]
+        labels = [ident[x] for x in fcs.labels[i]]
         lines += [f"InputVariable: {var}", "  enabled: true",
                   f"  range: {num(c[0])} {num(c[-1])}", "  lock-range: true"]
         for j, label in enumerate(labels):
@@ -134,15 +159,37 @@ def to_fll(fcs: deploy.FCS, name: str = "fqjax_fcs") -> str:
             else:
                 term = f"Trapezoid {num(a)} {num(b)} {num(cc)} {num(d)}"
             lines.append(f"  term: {label} {term}")
-    for cmd in deploy.COMMANDS:
-        lines += [f"OutputVariable: {cmd}", "  enabled: true", "  range: 0.000 1.000",
+    for cmd in fcs.commands:
+        lines += [f"OutputVariable: {ident[cmd]}", "  enabled: true", "  range: 0.000 1.000",
                   "  lock-range: false", "  aggregation: none",
                   "  defuzzifier: WeightedSum TakagiSugeno", "  default: 0.000",
                   "  lock-previous: false", "  term: yes Constant 1.000"]
     conj = "AlgebraicProduct" if fcs.tnorm == "product" else "Minimum"
     lines += ["RuleBlock: rules", "  enabled: true", f"  conjunction: {conj}",
               "  disjunction: none", "  implication: none", "  activation: General"]
-    for r in rule_table(fcs):
-        cond = r["if"].replace(" AND ", " and ")
-        lines.append(f"  rule: if {cond} then {r['then']} is yes")
+    sizes = [len(c) for c in fcs.centers]
+    for m in range(fcs.num_rules):
+        idx, rest = [], m
+        for n in reversed(sizes):
+            idx.append(rest % n)
+            rest //= n
+        cond = " and ".join(f"{ident[name]} is {ident[fcs.labels[i][j]]}"
+                            for i, (name, j) in enumerate(zip(fcs.inputs, idx[::-1])))
+        lines.append(f"  rule: if {cond} then {ident[fcs.commands[int(fcs.winners[m])]]} is yes")
     return "\n".join(lines) + "\n"
+
+
+def _fll_names(fcs: deploy.FCS) -> dict:
+    """FLL identifiers (letters, digits, _) for the FCS's input, label and command
+    names; refuses names that would collide once made identifiers."""
+    out = {}
+    for name in [*fcs.inputs, *(x for lab in fcs.labels for x in lab), *fcs.commands]:
+        ident = re.sub(r"\W", "_", name)
+        if not re.match(r"[A-Za-z_]", ident):
+            ident = "_" + ident
+        out[name] = ident
+    for group in (fcs.inputs, fcs.commands):
+        idents = [out[n] for n in group]
+        if len(set(idents)) != len(idents):
+            raise ValueError(f"FLL export: names {group} collide as identifiers {idents}")
+    return out

@@ -1,0 +1,7 @@
+"""The paper's equations, as pure functions for one learner (trailing batch axes
+allowed): fuzzy partitions and firing strengths (``fuzzy``, Eq. 2), the FCS's
+action and Q value (``fcs``, Eq. 3), fuzzy SARSA(lambda) (``sarsa``, Eqs. 5-7, 12),
+accuracy and fitness (``fitness``, Eqs. 9-10), the niching GA (``ga``, Section III),
+and the random numbers they draw (``rng``). They import JAX and fqjax.config only:
+never an environment, the trainer, I/O or plotting.
+"""

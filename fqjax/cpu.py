@@ -1,0 +1,68 @@
+"""One JAX CPU device per core, so ``fqjax.train`` from Python runs as fast as the CLI.
+
+The trainer splits its learners across devices, and on a CPU that runs faster
+than one device using XLA's own threading (2.6x on the 2-core machine of
+``docs/speed.md``). JAX makes one CPU device unless told otherwise before its
+backend starts, so ``import fqjax`` sets ``jax_num_cpu_devices`` to the number of
+cores the process may use, unless the user has chosen (``JAX_NUM_CPU_DEVICES``,
+``jax.config.update("jax_num_cpu_devices", n)`` or ``XLA_FLAGS=
+--xla_force_host_platform_device_count=n``), or JAX has already run something
+(then it is too late: ``fqjax.train`` warns once, with the line that fixes it).
+Only the CPU backend is affected; on a GPU the trainer uses the GPUs.
+"""
+from __future__ import annotations
+
+import os
+import warnings
+
+#: What ``configure`` did: "set", "user" (the user chose), "late" (JAX had
+#: started), "absent" (no JAX) or None (not run).
+STATUS = None
+
+
+def cores() -> int:
+    """CPU cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def configure() -> str:
+    """Gives JAX one CPU device per core if nobody chose and JAX has not started."""
+    global STATUS
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        STATUS = "user"
+        return STATUS
+    try:
+        import jax
+        from jax._src import xla_bridge
+    except ImportError:
+        STATUS = "absent"
+        return STATUS
+    if jax.config.jax_num_cpu_devices != -1:
+        STATUS = "user"
+    elif xla_bridge.backends_are_initialized():
+        STATUS = "late"
+    else:
+        jax.config.update("jax_num_cpu_devices", cores())
+        STATUS = "set"
+    return STATUS
+
+
+_warned = False
+
+
+def warn_if_one_device(devices) -> None:
+    """Warns once when the trainer gets one CPU device of several cores because JAX
+    started before ``import fqjax`` could give it more."""
+    global _warned
+    if _warned or STATUS != "late" or len(devices) != 1 or cores() < 2:
+        return
+    if getattr(devices[0], "platform", "") != "cpu":
+        return
+    _warned = True
+    warnings.warn(
+        f"fqjax.train runs on 1 CPU device of {cores()} cores (about 2.6x slower): JAX had "
+        "already started when fqjax was imported. Import fqjax before running any JAX "
+        "code, or put this line right after `import jax`: "
+        f"jax.config.update('jax_num_cpu_devices', {cores()})", stacklevel=3)

@@ -1,0 +1,122 @@
+"""Fuzzy partitions for any environment: :func:`default_config`.
+
+The rule for each input i of ``env.obs_names``, with ``n`` sets:
+
+1. If the env recommends partitions (``env.default_centers``, chase-ball's
+   d = (20, 60, 120) cm and angles at +-20 degrees) with ``n`` sets for that
+   input, they are used.
+2. Otherwise, if the declared range ``env.obs_bounds(params)[i] = (low, high)`` is
+   finite, the ``n`` centres are evenly spaced from ``low`` to ``high`` (the outer
+   sets are shoulders, so values beyond the range keep full membership).
+3. An unbounded input (an infinite bound, e.g. a velocity) takes its range from
+   the data: the 2.5% and 97.5% quantiles of that input over ``probe_episodes``
+   episodes of uniformly random commands from the env's random starts (key 0; a
+   fixed, seeded sample, so the partition is the same every time). A bound the
+   env does declare is kept; the quantile replaces only the missing one(s).
+
+The rule base is always the full grid of the inputs' sets.
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fqjax import env as envcall
+from fqjax.config import MAX_RULES, Config
+
+#: Episodes of random commands behind the range of an unbounded input.
+PROBE_EPISODES = 64
+#: The quantiles of the probe's values that bound an unbounded input.
+PROBE_QUANTILES = (0.025, 0.975)
+
+
+def probe_observations(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=None):
+    """``f32[samples, inputs]``: every observation of ``episodes`` episodes of
+    uniformly random commands from the env's random starts (until terminal)."""
+    params = env.params if params is None else params
+    k = len(env.command_names)
+    n_noise = getattr(env, "noise_size", 0)
+    n_reset = getattr(env, "reset_noise_size", 0)
+
+    def episode(key):
+        k_start, k_reset, k_run = jax.random.split(key, 3)
+        start = env.random_start(k_start, params)
+        state, obs = env.reset(start, k_reset, jax.random.normal(k_reset, (n_reset,)), params)
+
+        def body(carry, key_t):
+            state, done = carry
+            k_a, k_step = jax.random.split(key_t)
+            a = jax.random.randint(k_a, (), 0, k)
+            s2, obs, _, terminal = env.step(state, a, k_step,
+                                            jax.random.normal(k_step, (n_noise,)), params)
+            s2 = jax.tree.map(lambda o, n: jnp.where(done, o, n), state, s2)
+            return (s2, done | jnp.asarray(terminal, bool)), (jnp.asarray(obs, jnp.float32), done)
+
+        _, (obs_t, done_t) = jax.lax.scan(body, (state, jnp.zeros((), bool)),
+                                          jax.random.split(k_run, env.max_steps))
+        return jnp.concatenate([jnp.asarray(obs, jnp.float32)[None], obs_t]), jnp.concatenate(
+            [jnp.zeros((1,), bool), done_t])
+
+    obs, done = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(seed), episodes))
+    obs, done = np.asarray(obs), np.asarray(done)
+    return obs[~done]
+
+
+def default_centers(env, sets_per_input=3, params=None):
+    """Per input, ``n`` ascending centres by the rule of this module's docstring.
+
+    ``sets_per_input``: an int for every input, or one per input.
+    """
+    params = env.params if params is None else params
+    names = tuple(env.obs_names)
+    if isinstance(sets_per_input, int) and not isinstance(sets_per_input, bool):
+        counts = (sets_per_input,) * len(names)
+    else:
+        counts = tuple(sets_per_input)
+    if len(counts) != len(names) or not all(isinstance(c, int) and not isinstance(c, bool)
+                                            and c >= 2 for c in counts):
+        raise ValueError(f"sets_per_input must be an int >= 2 or one per input "
+                         f"({len(names)}: {names}), got {sets_per_input!r}")
+    if math.prod(counts) > MAX_RULES:
+        raise ValueError(f"{' x '.join(map(str, counts))} sets give {math.prod(counts):,} rules; "
+                         f"at most {MAX_RULES:,} are supported")
+    recommended = getattr(env, "default_centers", None)
+    bounds = [tuple(float(v) for v in b) for b in env.obs_bounds(params)]
+    if len(bounds) != len(names):
+        raise ValueError(f"env.obs_bounds gives {len(bounds)} ranges for {len(names)} inputs")
+    probe = None
+    centers = []
+    for i, (n, (lo, hi)) in enumerate(zip(counts, bounds)):
+        if recommended is not None and len(recommended[i]) == n:
+            centers.append(tuple(float(c) for c in recommended[i]))
+            continue
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            if probe is None:
+                probe = probe_observations(env, params=params)
+            q_lo, q_hi = np.quantile(probe[:, i], PROBE_QUANTILES)
+            lo = lo if math.isfinite(lo) else float(q_lo)
+            hi = hi if math.isfinite(hi) else float(q_hi)
+        if not hi > lo:
+            raise ValueError(f"input {names[i]!r}: its range [{lo}, {hi}] is empty; give "
+                             "Config(centers=...) explicitly")
+        centers.append(tuple(float(np.float32(c)) for c in np.linspace(lo, hi, n)))
+    return tuple(centers)
+
+
+def default_config(env=None, sets_per_input=3, **overrides) -> Config:
+    """A :class:`Config` for ``env`` (an env object or a name for ``fqjax.make_env``;
+    default chase-ball): partitions from the env's observation ranges (this module's
+    docstring), one action per env command, and the env's start schedule
+    (``env.start`` if set, else ``env.default_start``: chase-ball's ``"paper"``,
+    the test poses in turn; ``"random"`` for an env that names neither).
+    ``overrides`` set any Config field (``centers=...`` replaces the partitions)."""
+    env = envcall.resolve(env)
+    start = getattr(env, "start", None) or getattr(env, "default_start", "random")
+    kw = {"num_actions": len(env.command_names), "start": start}
+    if "centers" not in overrides:
+        kw["centers"] = default_centers(env, sets_per_input)
+    kw.update(overrides)
+    return Config(**kw)
