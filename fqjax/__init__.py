@@ -22,6 +22,7 @@ _EXPORTS = {
     "default_config": "fqjax.partitions",
     "Environment": "fqjax.env",
     "make_env": "fqjax.env",
+    "register_env": "fqjax.env",
     # the paper's equations (fqjax.core)
     "memberships": "fqjax.core.fuzzy",
     "firing_strengths": "fqjax.core.fuzzy",

@@ -218,9 +218,10 @@ def _check_range(path, value, rng):
         raise ValueError(f"params.{path} = {v!r} is outside its range {allowed}")
 
 
-def _check_leaf(path, leaf, num_learners, want_bool=None):
-    """A leaf is a number (or a bool where ``want_bool``) that is finite, scalar or
-    of shape (num_learners,); returns (value, batched?)."""
+def _check_leaf(path, leaf, num_learners, want_bool=None, shape=()):
+    """A leaf is a number (or a bool where ``want_bool``) that is finite, of the
+    default's ``shape`` (a scalar for most) or ``(num_learners,) + shape``; returns
+    (value, batched?)."""
     try:
         value = np.asarray(leaf)
     except Exception as err:  # e.g. a tracer
@@ -232,14 +233,19 @@ def _check_leaf(path, leaf, num_learners, want_bool=None):
         raise TypeError(f"params.{path} must be a bool (True/False), got {leaf!r}")
     if want_bool is False and value.dtype == bool:
         raise TypeError(f"params.{path} must be a number, got the bool {leaf!r}")
-    if value.ndim > 1 or (value.ndim == 1 and num_learners is not None
-                          and value.shape[0] != num_learners):
-        raise ValueError(f"params.{path} must be a scalar or have shape "
-                         f"({num_learners},), got shape {value.shape}")
+    shape = tuple(shape)
+    batched = value.ndim == len(shape) + 1 and value.shape[1:] == shape and (
+        num_learners is None or value.shape[0] == num_learners)
+    if value.shape != shape and not batched:
+        one = "a scalar" if not shape else f"of shape {shape}"
+        want = (num_learners if num_learners is not None else "N",) + shape
+        want = "(" + ", ".join(map(str, want)) + ("," if len(want) == 1 else "") + ")"
+        raise ValueError(f"params.{path} must be {one} or have shape {want}, "
+                         f"got shape {value.shape}")
     if value.dtype != bool and not np.all(np.isfinite(value)):
         v = value[~np.isfinite(value)].flat[0].item() if value.ndim else value.item()
         raise ValueError(f"params.{path} = {v!r} is not finite")
-    return value, value.ndim == 1
+    return value, batched
 
 
 def env_leaves(tree, prefix="env"):
@@ -292,7 +298,8 @@ def validate_params(params: Params, num_learners: int | None = None, env=None) -
                         f"{type(env_params).__name__}")
     defaults = dict(env_leaves(env.params))
     for path, leaf in env_leaves(env_params):
-        is_bool = np.asarray(defaults[path]).dtype == bool
-        _, batched[path] = _check_leaf(path, leaf, num_learners, want_bool=is_bool)
+        default = np.asarray(defaults[path])
+        _, batched[path] = _check_leaf(path, leaf, num_learners,
+                                       want_bool=default.dtype == bool, shape=default.shape)
     env.check_params(env_params)
     return batched

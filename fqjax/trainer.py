@@ -106,19 +106,20 @@ def broadcast_params(params: Params, num_learners: int, env=None) -> Params:
     validate_params(params, num_learners, env)
     if params.env is None:
         params = params.replace(env=env.params)
-    kinds = [np.asarray(x).dtype for _, x in env_leaves(env.params)]
+    kinds = [np.asarray(x) for _, x in env_leaves(env.params)]
 
-    def cast(x, dtype):
-        x = np.asarray(x)
+    def cast(x, default):
+        x, dtype = np.asarray(x), default.dtype
         if dtype == np.bool_:
             dtype = np.bool_
         elif np.issubdtype(dtype, np.integer):
             dtype = np.int32
         else:
             dtype = np.float32
-        return jnp.asarray(np.broadcast_to(x.astype(dtype), (num_learners,)))
+        return jnp.asarray(np.broadcast_to(x.astype(dtype), (num_learners,) + default.shape))
 
-    learner = {f.name: cast(getattr(params, f.name), np.float32)
+    scalar = np.float32(0)
+    learner = {f.name: cast(getattr(params, f.name), scalar)
                for f in dataclasses.fields(params) if f.name != "env"}
     leaves, tree = jax.tree.flatten(params.env)
     env_b = jax.tree.unflatten(tree, [cast(x, k) for x, k in zip(leaves, kinds)])
@@ -229,12 +230,12 @@ def _test_program(config: Config, env, devices: tuple, retest: bool):
     run_key = keys.retest_key if retest else keys.test_key
 
     def one(lkey, fcs_set, p):
-        run_keys = [run_key(lkey, i) for i in range(runs)]
+        index = jnp.arange(runs)
+        run_keys = jax.vmap(lambda i: run_key(lkey, i))(index)
 
         def per_fcs(w):
-            rs = [test_run(k, w, i, p, config, env) for i, k in enumerate(run_keys)]
-            return (jnp.stack([r.payoff for r in rs]),
-                    jnp.stack([jnp.asarray(r.success, bool) for r in rs]))
+            r = jax.vmap(lambda k, i: test_run(k, w, i, p, config, env))(run_keys, index)
+            return r.payoff, jnp.asarray(r.success, bool)
         return jax.vmap(per_fcs)(fcs_set)
 
     def test_all(keys_, winners, params):

@@ -15,6 +15,8 @@ from fqjax.portable import deploy
 
 def _plain(x):
     x = np.asarray(x)
+    if x.ndim:
+        return x.tolist()
     return bool(x) if x.dtype == bool else x.item()
 
 

@@ -1,0 +1,165 @@
+"""Deep-RL peers on gymnax tasks: rejax's PPO and DQN (library trainers, default
+hyperparameters, vmapped over seeds), tested exactly as fqjax tests a best FCS.
+
+Runs in its own environment (rejax pins what it needs; fqjax does not depend on it):
+
+    python -m venv .venv-peers
+    .venv-peers/bin/pip install -c constraints.txt rejax==0.1.3 gymnax==1.1.0
+    .venv-peers/bin/python sweeps/peers_gymnax.py --task CartPole-v1 \\
+        --steps 20000 50000 150000 --seconds 60 --seeds 16 --out docs/gymnax/peers_CartPole-v1.json
+
+rejax 0.1.3 was written for gymnax's older step API (5 outputs); gymnax 1.1 returns
+``terminated`` and ``truncated`` apart (6 outputs). ``OldStepAPI`` below gives rejax the
+5-output form (done = terminated or truncated, as the older gymnax did); nothing else
+of the library is changed.
+
+The test (as ``fqjax.evaluate`` on a gymnax task): each trained policy acts greedily
+(PPO: the mode of its action distribution; DQN: argmax Q) for ``--test-runs`` episodes
+(10) from gymnax's random starts; a run succeeds by the task's criterion (CartPole:
+all 500 steps; MountainCar, Acrobot: reached the goal before the time limit), and a
+seed passes when every run succeeds. The payoff of a run is the one fqjax uses
+(``envs/gymnax_env.py``). Budgets: ``--steps`` (environment steps per seed, to match
+fqjax's steps per learner) and ``--seconds`` (a wall-clock budget for all seeds
+together on this machine: the total steps are found by timing a short run first).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+#: task: (max_steps, success rule, per-step reward range), as envs/gymnax_env.py.
+TASKS = {"CartPole-v1": (500, "survive", (0.0, 1.0)), "MountainCar-v0": (200, "terminal", (-1.0, 0.0)),
+         "Acrobot-v1": (500, "terminal", (-1.0, 0.0))}
+
+
+class OldStepAPI:
+    """A gymnax >= 1.1 env with the 5-output ``step`` rejax 0.1.3 expects."""
+
+    def __init__(self, env):
+        self._env = env
+
+    def __getattr__(self, name):
+        return getattr(self._env, name)
+
+    def step(self, key, state, action, params=None):
+        import jax.numpy as jnp
+        obs, state, reward, terminated, truncated, info = self._env.step(key, state, action, params)
+        return obs, state, reward, jnp.logical_or(terminated, truncated), info
+
+    def __hash__(self):
+        return hash((type(self), self._env.name))
+
+    def __eq__(self, other):
+        return isinstance(other, OldStepAPI) and other._env.name == self._env.name
+
+
+def greedy_test(algo_name, algo, ts, task, key, runs):
+    """(payoff f32[runs], success bool[runs]) of one trained seed's greedy policy."""
+    import jax
+    import jax.numpy as jnp
+    env, params = algo.env._env, algo.env_params
+    t_max, rule, (r_lo, r_hi) = TASKS[task]
+
+    if algo_name == "ppo":
+        def act(obs):
+            return jnp.argmax(algo.actor.apply(ts.actor_ts.params, obs[None],
+                                               method="_action_dist").logits[0])
+    else:
+        def act(obs):
+            return jnp.argmax(algo.agent.apply(ts.q_ts.params, obs[None])[0])
+
+    def run(k):
+        k0, k1 = jax.random.split(k)
+        obs, state = env.reset_env(k0, params)
+
+        def body(carry, kt):
+            obs, state, ret, t, term, done = carry
+            o2, s2, r, te, _ = env.step_env(kt, state, act(obs), params)
+            keep = lambda a, b: jnp.where(done, a, b)  # noqa: E731
+            state = jax.tree.map(keep, state, s2)
+            ret = ret + jnp.where(done, 0.0, r)
+            t = t + (~done).astype(jnp.int32)
+            term = term | (te & ~done)
+            return (keep(obs, o2), state, ret, t, term, done | te), None
+        init = (obs, state, jnp.float32(0), jnp.int32(0), jnp.bool_(False), jnp.bool_(False))
+        (_, _, ret, t, term, _), _ = jax.lax.scan(body, init, jax.random.split(k1, t_max))
+        payoff = jnp.clip((ret - t_max * r_lo) / (t_max * (r_hi - r_lo)), 0.0, 1.0)
+        ok = term if rule == "terminal" else (~term & (t >= t_max))
+        return payoff, ok
+    return jax.vmap(run)(jax.random.split(key, runs))
+
+
+def train_seeds(algo_name, task, steps, seeds, seed=0):
+    """rejax's trainer for ``seeds`` seeds at once (vmap); returns (algo, states, s)."""
+    import gymnax
+    import jax
+    import rejax
+    env, params = gymnax.make(task)
+    algo_cls = rejax.get_algo(algo_name)
+    algo = algo_cls.create(env=OldStepAPI(env), env_params=params, total_timesteps=int(steps),
+                           eval_freq=int(steps) + 1)
+    train = jax.jit(jax.vmap(algo.train))
+    keys = jax.random.split(jax.random.PRNGKey(seed), seeds)
+    train.lower(keys).compile()
+    t0 = time.perf_counter()
+    ts, _ = jax.block_until_ready(train(keys))
+    return algo, ts, time.perf_counter() - t0
+
+
+def row(algo_name, task, steps, seeds, runs, budget):
+    import jax
+    import numpy as np
+    algo, ts, sec = train_seeds(algo_name, task, steps, seeds)
+    pays, oks = [], []
+    for i in range(seeds):
+        ts_i = jax.tree.map(lambda x: x[i], ts)
+        p, ok = greedy_test(algo_name, algo, ts_i, task, jax.random.PRNGKey(10_000 + i), runs)
+        pays.append(np.asarray(p))
+        oks.append(np.asarray(ok))
+    pays, oks = np.stack(pays), np.stack(oks)
+    passed = oks.all(axis=1)
+    k, n = int(passed.sum()), seeds
+    z = 1.959963984540054
+    centre = (k + z * z / 2) / (n + z * z)
+    half = z * math.sqrt(k * (n - k) / n + z * z / 4) / (n + z * z)
+    return {"task": task, "algo": algo_name, "budget": budget, "steps_per_seed": int(steps),
+            "seeds": seeds, "train_s": sec, "test_payoff": float(pays.mean()),
+            "test_success_per_run": float(oks.mean()), "test_all": k / n,
+            "test_all_ci95": [max(0.0, centre - half), min(1.0, centre + half)]}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", required=True, choices=sorted(TASKS))
+    ap.add_argument("--algos", nargs="+", default=["ppo", "dqn"])
+    ap.add_argument("--steps", nargs="*", type=float, default=[],
+                    help="environment steps per seed (e.g. fqjax's steps per learner)")
+    ap.add_argument("--seconds", type=float, default=None,
+                    help="a wall-clock budget for the whole run of --seeds seeds")
+    ap.add_argument("--seeds", type=int, default=16)
+    ap.add_argument("--test-runs", type=int, default=10)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args()
+    rows = []
+    for algo in args.algos:
+        for steps in args.steps:
+            r = row(algo, args.task, steps, args.seeds, args.test_runs, "equal env steps")
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+        if args.seconds:
+            probe = 20_000
+            _, _, sec = train_seeds(algo, args.task, probe, args.seeds)
+            steps = max(probe, int(probe * args.seconds / sec))
+            r = row(algo, args.task, steps, args.seeds, args.test_runs,
+                    f"equal wall time ({args.seconds:.0f} s)")
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
