@@ -58,8 +58,11 @@ class Config:
       target: ``sarsa`` (Eq. 12) or ``q`` (max-based, Eqs. 1/4, as in FQL).
       accuracy: ``exp`` (Eq. 9), ``power`` (Wilson's power law) or ``signed``
         (Eq. 9 on the signed share: only positive surprises are penalised).
-      dq_estimate: stored Delta-q: ``latest`` value, or an exponential ``average``
-        (rate chi).
+      dq_estimate: what accuracy is computed from: the ``latest`` share (Eq. 5;
+        Delta q stores it), or, as XCS computes accuracy from an averaged error,
+        its exponential ``average`` (Delta q stores the running mean of |share|, or
+        of the signed share with ``accuracy="signed"``, at rate chi, and kappa is
+        computed from that mean).
       selection: ``paper`` (roulette on accuracy fitness + mutation), ``xcs``
         (roulette on fitness x shifted q) or ``egreedy`` (strength-based FQL).
       ga_period: run the GA at the start of every ``trial`` or every ``step``.

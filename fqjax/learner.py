@@ -172,11 +172,16 @@ def _learn(tables: _Tables, mask, expand, phi_t, q_t, q_tp1, r_t, terminal,
     q = jnp.where(live, sarsa.update_q(tables.q, e, dq_total, params.beta, params.q_max),
                   tables.q)  # Eq. (7)
     share = sarsa.gradient_share(dq_total, phi_b)  # Eq. (5)
-    x = share if config.accuracy == "signed" else jnp.abs(share)
+    if config.dq_estimate == "latest":
+        dq_new = share
+        x = share if config.accuracy == "signed" else jnp.abs(share)
+    else:   # XCS: accuracy from the running average of the error (|share|, or signed)
+        err = share if config.accuracy == "signed" else jnp.abs(share)
+        dq_new = tables.dq + params.chi * (err - tables.dq)
+        x = dq_new
     kappa = acc.accuracy(x, params, "power" if config.accuracy == "power" else "exp")  # Eq. (9)
     rate = params.chi * phi_b if config.fitness_update == "weighted" else params.chi
     f = jnp.where(credit_b, acc.update_fitness(tables.f, kappa, rate), tables.f)  # Eq. (10)
-    dq_new = share if config.dq_estimate == "latest" else tables.dq + params.chi * (share - tables.dq)
     dq = jnp.where(credit_b, dq_new, tables.dq)
     return _Tables(q=q, dq=dq, f=f, e=e)
 

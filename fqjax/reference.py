@@ -255,14 +255,16 @@ class Learner:
             for m in range(len(w)):
                 if phi[m] > p["phi_min"] and (cfg.credit == "all" or w[m] == a):
                     share = dQ * phi[m]                                          # Eq. (5)
-                    x = share if cfg.accuracy == "signed" else abs(share)
+                    err = share if cfg.accuracy == "signed" else abs(share)
                     rate = p["chi"] * (phi[m] if cfg.fitness_update == "weighted" else 1.0)
                     k = w[m]
-                    self.f[m, k] += rate * (self.kappa(x) - self.f[m, k])         # Eq. (10)
                     if cfg.dq_estimate == "latest":
                         self.dq[m, k] = share
-                    else:
-                        self.dq[m, k] += p["chi"] * (share - self.dq[m, k])
+                        x = err
+                    else:   # XCS: accuracy from the averaged error
+                        self.dq[m, k] += p["chi"] * (err - self.dq[m, k])
+                        x = self.dq[m, k]
+                    self.f[m, k] += rate * (self.kappa(x) - self.f[m, k])         # Eq. (10)
             if record is not None:
                 record.append(dict(a=a, r=r, q=self.q.copy(), f=self.f.copy(), phi=phi.copy()))
             phi, w = phi2, w2

@@ -221,20 +221,22 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
 
 
 @functools.lru_cache(maxsize=64)
-def _test_program(config: Config, env, devices: tuple, retest: bool):
-    """Greedy payoff and success ``[n, F, runs]`` of F FCSs per learner, one run per
-    test start of the env, sharded over the learners (one program per device).
-    The runs' keys: ``keys.test_key`` (the final test) or ``keys.retest_key``
-    (``best="retest"``'s selection), shared by a learner's F FCSs."""
-    runs = env.num_test_starts
+def _test_program(config: Config, env, devices: tuple, retest: bool, runs: int,
+                  first_run: int):
+    """Greedy payoff and success ``[n, F, runs]`` of F FCSs per learner, sharded over
+    the learners (one program per device). Run i (from ``first_run``) starts from the
+    env's test start ``i % num_test_starts`` with key ``keys.test_key(lkey, i)`` (the
+    final test) or ``keys.retest_key(lkey, i)`` (``best="retest"``'s selection),
+    the same runs for a learner's F FCSs."""
     run_key = keys.retest_key if retest else keys.test_key
 
     def one(lkey, fcs_set, p):
-        index = jnp.arange(runs)
+        index = first_run + jnp.arange(runs)
         run_keys = jax.vmap(lambda i: run_key(lkey, i))(index)
 
         def per_fcs(w):
-            r = jax.vmap(lambda k, i: test_run(k, w, i, p, config, env))(run_keys, index)
+            r = jax.vmap(lambda k, i: test_run(k, w, i % env.num_test_starts, p, config, env))(
+                run_keys, index)
             return r.payoff, jnp.asarray(r.success, bool)
         return jax.vmap(per_fcs)(fcs_set)
 
@@ -449,11 +451,13 @@ def train(key, config: Config | None = None, params: Params | None = None,
 
 
 def _evaluate(root, ids, winners, params_b, config: Config, env, devices, chunk_size,
-              retest=False):
+              retest=False, runs=None, first_run=0):
     """Greedy (payoff, success) ``[N, F, runs]`` of ``winners`` i32[N, F, rules], in
     chunks of ``chunk_size`` learners, each padded and split across the devices."""
     devices = tuple(devices)
-    program = _test_program(config, env, devices, retest)
+    runs = env.num_test_starts if runs is None else runs
+    program = _test_program(config.replace(blocks=1, best="payoff"), env, devices, retest,
+                            runs, first_run)
     mesh = _mesh(devices)
     bounds, per = _chunks(len(ids), chunk_size)
     pays, sucs = [], []
@@ -469,19 +473,26 @@ def _evaluate(root, ids, winners, params_b, config: Config, env, devices, chunk_
     return np.concatenate(pays), np.concatenate(sucs)
 
 
-def evaluate(result: Result, fcs=None, env=None, *, devices=None, chunk_size=None):
+def evaluate(result: Result, fcs=None, env=None, *, runs: int | None = None,
+             first_run: int = 0, devices=None, chunk_size=None):
     """Greedy test of each learner's FCS (default: ``best_fcs``) from every test start
     of the env it was trained on (``result.env``; chase-ball: both poses), noise on.
 
-    Returns (payoff f32[N, runs], success bool[N, runs]); run i of learner n uses
-    key ``fqjax.keys.test_key(learner_key, i)``. Runs in chunks (default 512
-    learners per device) split across the devices, so memory is bounded by the
-    chunk.
+    Returns (payoff f32[N, runs], success bool[N, runs]). Run i (default: one per
+    test start, i = 0 .. num_test_starts - 1) starts from test start
+    ``i % num_test_starts`` with key ``fqjax.keys.test_key(learner_key, i)``;
+    ``runs`` and ``first_run`` pick other runs (e.g. ``first_run=2`` re-tests
+    chase-ball's two poses on fresh noise). Runs in chunks (default 512 learners
+    per device) split across the devices, so memory is bounded by the chunk.
     """
     env = envcall.resolve(result.env if env is None else env)
     fcs = result.best_fcs if fcs is None else np.asarray(fcs)
     if fcs.shape != result.best_fcs.shape:
         raise ValueError(f"fcs must have shape {result.best_fcs.shape}, got {fcs.shape}")
+    runs = _check_count("runs", runs)
+    if not isinstance(first_run, (int, np.integer)) or isinstance(first_run, bool) \
+            or not 0 <= first_run < 2 ** 30:
+        raise ValueError(f"first_run must be an int in [0, 2**30), got {first_run!r}")
     devices = list(jax.local_devices() if devices is None else devices)
     chunk_size = _check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
     params = result.params
@@ -491,7 +502,7 @@ def evaluate(result: Result, fcs=None, env=None, *, devices=None, chunk_size=Non
                          "trained on; its params do not fit")
     pay, suc = _evaluate(jnp.asarray(result.key), np.asarray(result.learner_ids),
                          np.asarray(fcs)[:, None], params, result.config, env, devices,
-                         chunk_size)
+                         chunk_size, runs=runs, first_run=int(first_run))
     return pay[:, 0], suc[:, 0]
 
 

@@ -42,6 +42,8 @@ class OldStepAPI:
         self._env = env
 
     def __getattr__(self, name):
+        if name.startswith("__") or name == "_env":
+            raise AttributeError(name)
         return getattr(self._env, name)
 
     def step(self, key, state, action, params=None):

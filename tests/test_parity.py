@@ -21,6 +21,7 @@ CONFIGS = {
     "blend": {"inference": "blend"},
     "weighted_power": {"fitness_update": "weighted", "accuracy": "power"},
     "signed_average": {"accuracy": "signed", "dq_estimate": "average"},
+    "power_average": {"accuracy": "power", "dq_estimate": "average", "credit": "action_set"},
     "min_trapezoid": {"tnorm": "min", "membership": "trapezoid"},
     "gaussian_step_q": {"membership": "gaussian", "ga_period": "step", "target": "q"},
 }

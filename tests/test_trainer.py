@@ -239,3 +239,31 @@ def test_results_identical_across_chunk_sizes(result):
         np.testing.assert_array_equal(getattr(chunked, name), getattr(result, name))
     for a, b in zip(jax.tree.leaves(chunked.state), jax.tree.leaves(result.state)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_retest_choice_does_not_see_the_final_tests_noise():
+    """best="retest" picks among the last block's FCSs on runs of its own stream, so
+    the FCSs it picks pass the final test (runs 0, 1) as often as a re-test from the
+    same poses on fresh noise (runs 2, 3): the paired difference is within its
+    sampling noise. (With the re-test on the final test's own keys this setup gave
+    95% against 71%.)"""
+    config = fqjax.Config(selection="egreedy", credit="action_set", best="retest")
+    params = fqjax.default_params().replace(epsilon=0.2, alpha=0.1)
+    r = fqjax.train(777, config, params, num_learners=256)
+    _, final = fqjax.evaluate(r)
+    _, fresh = fqjax.evaluate(r, first_run=2)
+    d = final.all(axis=1).astype(float) - fresh.all(axis=1)
+    se = d.std(ddof=1) / np.sqrt(d.size)
+    assert final.all(axis=1).mean() > 0.3          # it learned: the comparison means something
+    assert abs(d.mean()) <= 4 * se + 1e-9, (final.all(axis=1).mean(), fresh.all(axis=1).mean())
+
+
+def test_dq_estimate_average_changes_the_model():
+    """With dq_estimate="average" accuracy is computed from the averaged error, so
+    fitness (and what the GA does with it) differs from "latest"."""
+    base = fqjax.Config(blocks=1, trials_per_block=3, accuracy="power")
+    p = fqjax.default_params().replace(nu=5.0, dq0=1e-3)
+    latest = fqjax.train(0, base, p, num_learners=4)
+    average = fqjax.train(0, base.replace(dq_estimate="average"), p, num_learners=4)
+    assert not np.array_equal(latest.state.fitness, average.state.fitness)
+    assert np.all(average.state.dq >= 0)          # the mean of |share|
