@@ -19,6 +19,21 @@ _DEG20 = math.radians(20.0)
 #: The largest rule grid a Config may have (3 sets on each of 8 inputs = 6561).
 MAX_RULES = 6561
 
+#: The strongest learner of this shape found on chase-ball (sweeps/best_search.py,
+#: docs/best/): strength-based FQL (greedy on q) with optimistic initial q, the
+#: Q-learning target, action-set credit and exploration decaying to ~0 by the last
+#: block. Its structural defaults (Config fields left unset) and learner defaults
+#: (``default_params``), found by the search and rounded.
+SELECTION_DEFAULTS = {
+    "optimistic": {"credit": "action_set", "target": "q", "explore": "cosine"},
+}
+SELECTION_PARAMS = {
+    "optimistic": {"alpha": 0.13, "gamma": 0.975, "lambda_": 0.75, "epsilon": 0.025,
+                   "q_init": 0.75, "explore_final": 0.01},
+}
+#: The structural defaults of every other selection mode.
+_STRUCTURE_DEFAULTS = {"credit": "all", "target": "sarsa", "explore": "constant"}
+
 #: Allowed values of every mode field of Config (the first is the default).
 MODES: dict[str, tuple[str, ...]] = {
     "membership": ("triangle", "trapezoid", "gaussian"),
@@ -27,12 +42,13 @@ MODES: dict[str, tuple[str, ...]] = {
     "target": ("sarsa", "q"),
     "accuracy": ("exp", "power", "signed"),
     "dq_estimate": ("latest", "average"),
-    "selection": ("paper", "xcs", "egreedy"),
+    "selection": ("paper", "xcs", "egreedy", "optimistic"),
     "ga_period": ("trial", "step"),
     "credit": ("all", "action_set"),
     "fitness_update": ("plain", "weighted"),
     "best": ("payoff", "retest"),
     "start": ("paper", "random"),
+    "explore": ("constant", "linear", "cosine"),
 }
 
 
@@ -55,7 +71,8 @@ class Config:
       tnorm: ``product`` (default) or ``min`` for the rule firing strength (Eq. 2).
       inference: global action from the winners: ``vote`` (fuzzy vote), ``max``
         (winner of the most activated rule) or ``blend`` (phi-weighted mean velocity).
-      target: ``sarsa`` (Eq. 12) or ``q`` (max-based, Eqs. 1/4, as in FQL).
+      target: ``sarsa`` (Eq. 12) or ``q`` (max-based, Eqs. 1/4, as in FQL); unset:
+        the selection's default (``q`` for ``optimistic``, else ``sarsa``).
       accuracy: ``exp`` (Eq. 9), ``power`` (Wilson's power law) or ``signed``
         (Eq. 9 on the signed share: only positive surprises are penalised).
       dq_estimate: what accuracy is computed from: the ``latest`` share (Eq. 5;
@@ -64,13 +81,22 @@ class Config:
         of the signed share with ``accuracy="signed"``, at rate chi, and kappa is
         computed from that mean).
       selection: ``paper`` (roulette on accuracy fitness + mutation), ``xcs``
-        (roulette on fitness x shifted q) or ``egreedy`` (strength-based FQL).
+        (roulette on fitness x shifted q), ``egreedy`` (strength-based FQL) or
+        ``optimistic`` (egreedy with its own defaults: optimistic q_init, the Q
+        target, action-set credit, exploration decaying to ~0; the strongest learner
+        of this shape found on chase-ball, ``SELECTION_DEFAULTS``/``SELECTION_PARAMS``).
       ga_period: run the GA at the start of every ``trial`` or every ``step``.
       credit: ``all`` active rules' winners get credit (FQL) or only the
-        ``action_set`` (rules whose winner is the executed command).
+        ``action_set`` (rules whose winner is the executed command); unset: the
+        selection's default (``action_set`` for ``optimistic``, else ``all``).
       fitness_update: ``plain`` Eq. 10 or ``weighted`` (chi scaled by phi_m).
       best: best FCS of the last block by its trial ``payoff`` (ties to the
         latest), or ``retest`` the block's FCSs greedily from both poses.
+      explore: the exploration rate over the protocol (unset: ``cosine`` for
+        ``optimistic``, else ``constant``): ``constant``, or decaying
+        (``linear`` or ``cosine``, optax schedules) from epsilon (egreedy) / p_mut
+        (paper, xcs) at the first trial to ``explore_final`` times that at the start
+        of the last block, and constant after.
       start: trial start states: ``paper`` cycles through the env's test starts
         (chase-ball: the paper's two poses alternating), ``random`` draws each
         from the env's ``random_start``.
@@ -84,20 +110,27 @@ class Config:
     membership: str = "triangle"
     tnorm: str = "product"
     inference: str = "vote"
-    target: str = "sarsa"
+    target: str | None = None
     accuracy: str = "exp"
     dq_estimate: str = "latest"
     selection: str = "paper"
     ga_period: str = "trial"
-    credit: str = "all"
+    credit: str | None = None
     fitness_update: str = "plain"
     best: str = "payoff"
     start: str = "paper"
+    explore: str | None = None
     trials_per_block: int = 10
     blocks: int = 30
     plateau: float = 0.2
 
     def __post_init__(self):
+        if self.selection not in MODES["selection"]:
+            raise ValueError(f"Config.selection must be one of {MODES['selection']}, "
+                             f"got {self.selection!r}")
+        for name, value in structure_defaults(self.selection).items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
         for name, allowed in MODES.items():
             value = getattr(self, name)
             if value not in allowed:
@@ -147,7 +180,19 @@ class Config:
         return self.trials_per_block * self.blocks
 
     def replace(self, **changes) -> "Config":
+        """A copy with ``changes``. A new ``selection`` also brings its structural
+        defaults for the fields that still hold the old selection's defaults."""
+        if "selection" in changes and changes["selection"] != self.selection:
+            old = structure_defaults(self.selection)
+            for name, value in structure_defaults(changes["selection"]).items():
+                if name not in changes and getattr(self, name) == old[name]:
+                    changes[name] = value
         return dataclasses.replace(self, **changes)
+
+
+def structure_defaults(selection: str) -> dict:
+    """The Config fields a selection mode sets when they are left unset."""
+    return {**_STRUCTURE_DEFAULTS, **SELECTION_DEFAULTS.get(selection, {})}
 
 
 @struct.dataclass
@@ -159,7 +204,9 @@ class Params:
     sharpness and tolerance (Eq. 9); p_mut: GA mutation probability; epsilon:
     egreedy exploration; xcs_eps: xcs's q shift; f_init, q_init: initial fitness
     and q; phi_min: a rule is active when phi_m > phi_min; q_max: q is clipped to
-    [-q_max, q_max] (a guard against divergence); env: the environment's numbers.
+    [-q_max, q_max] (a guard against divergence); explore_final: with a decaying
+    ``Config.explore``, the exploration rate of the last block as a fraction of the
+    first's; env: the environment's numbers (None: the env's own).
     """
 
     # alpha, gamma, lambda_, chi and epsilon: from a random search of the egreedy
@@ -180,6 +227,7 @@ class Params:
     q_init: Any = 0.0
     phi_min: Any = 0.0
     q_max: Any = 100.0
+    explore_final: Any = 0.0
     env: Any = None
 
 
@@ -188,11 +236,14 @@ def default_params(config: Config | None = None, env=None) -> Params:
     ``params.env`` (chase-ball's when ``env`` is None; an env object, or a name for
     :func:`fqjax.make_env`).
 
-    ``f_init`` is 0.5 (= 0.5 eta at the default eta = 1; it does not follow eta).
+    The learner numbers are :class:`Params`' defaults, except for a selection mode
+    with defaults of its own (``SELECTION_PARAMS``: ``optimistic``'s, found by
+    ``sweeps/best_search.py`` on chase-ball). ``f_init`` is 0.5 (= 0.5 eta at the
+    default eta = 1; it does not follow eta).
     """
-    del config  # the defaults do not depend on the structure today
     from fqjax.env import resolve
-    return Params(env=resolve(env).params)
+    own = SELECTION_PARAMS.get(config.selection, {}) if config is not None else {}
+    return Params(**own, env=resolve(env).params)
 
 
 # (low, high, low_open, high_open) of every learner field (env fields: env.check_params).
@@ -204,7 +255,7 @@ _RANGES = {
     "p_mut": (0.0, 1.0, False, False), "epsilon": (0.0, 1.0, False, False),
     "xcs_eps": (0.0, math.inf, True, True), "f_init": (0.0, math.inf, False, True),
     "q_init": (-math.inf, math.inf, True, True), "phi_min": (0.0, 1.0, False, True),
-    "q_max": (0.0, math.inf, True, True),
+    "q_max": (0.0, math.inf, True, True), "explore_final": (0.0, 1.0, False, False),
 }
 
 

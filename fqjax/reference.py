@@ -182,7 +182,7 @@ class Learner:
         p, K = self.p, self.cfg.num_actions
         w = np.zeros(self.cfg.num_rules, int)
         for m in range(self.cfg.num_rules):
-            if self.cfg.selection == "egreedy":
+            if self.cfg.selection in ("egreedy", "optimistic"):
                 w[m] = int(np.argmax(self.q[m]))
                 rate = p["epsilon"]
             else:

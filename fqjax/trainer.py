@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fqjax import env as envcall
-from fqjax import keys
+from fqjax import keys, schedules
 from fqjax.config import Config, Params, env_leaves, validate_params
 from fqjax.core import ga, rng
 from fqjax.greedy import test_run
@@ -156,15 +156,19 @@ def _programs(config: Config, env, devices=None):
     """The jitted (init, block) programs for one (config, env, devices).
 
     ``init`` and ``block`` take and return the learner state learner-last. The
-    number of blocks and the best-FCS rule do not change the programs, so runs
-    that differ only in those share them. ``block`` runs as one program per
+    number of blocks (unless an exploration schedule spans them) and the best-FCS
+    rule do not change the programs, so runs that differ only in those share them. ``block`` runs as one program per
     device (``shard_map`` over the learner axis): each device steps its own
     learners with no communication, and skips the rest of a trial once all of
     them have finished it.
     """
     devices = tuple(jax.local_devices() if devices is None else devices)
     fired = jnp.dtype(fired_dtype(config.num_trials * env.max_steps)).name
-    return _compiled_programs(config.replace(blocks=1, best="payoff"), env, devices, fired)
+    # An exploration schedule depends on the protocol's length; else one program
+    # serves every number of blocks.
+    shared = config.replace(best="payoff") if config.explore != "constant" else config.replace(
+        blocks=1, best="payoff")
+    return _compiled_programs(shared, env, devices, fired)
 
 
 @functools.lru_cache(maxsize=64)
@@ -196,7 +200,8 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
             k_ga = keys.trial_keys(tkeys)[0]
             ga_u = lambda s: step_uniforms(k_ga, s, config)  # noqa: E731
             start = trial_start(rand, t, params_last, config, env)
-            state, out = trial(rand, ga_u, state, start, params_last, config, env)
+            params_t = schedules.at_trial(params_last, t, config)
+            state, out = trial(rand, ga_u, state, start, params_t, config, env)
             return state, (out.payoff, out.success, out.steps, out.winners)
 
         # The winners are stored as u8 but carried through the trial loop as i32
@@ -392,7 +397,9 @@ def train(key, config: Config | None = None, params: Params | None = None,
     if not isinstance(config, Config):
         raise TypeError(f"config must be fqjax.Config, got {type(config).__name__}")
     num_learners = _check_count("num_learners", num_learners, allow_none=False)
-    params = Params() if params is None else params
+    if params is None:
+        from fqjax.config import default_params
+        params = default_params(config, env)
     root = as_key(key)
     _check_env(env, config)
     pb = broadcast_params(params, num_learners, env)

@@ -64,11 +64,12 @@ def select_winners(u, q, fitness, params, config: Config):
 
     ``paper``: w_m ~ roulette over the accuracy fitness f_m (Section III), then
     mutation with probability p_m. ``xcs``: roulette over fitness x shifted q, then
-    mutation. ``egreedy`` (strength-based FQL, Section II): argmax_k q_m^k (ties to
-    the lowest index), or with probability epsilon a uniformly random action.
+    mutation. ``egreedy`` and ``optimistic`` (strength-based FQL, Section II):
+    argmax_k q_m^k (ties to the lowest index), or with probability epsilon a
+    uniformly random action.
     """
     k = q.shape[1]
-    if config.selection == "egreedy":
+    if config.selection in ("egreedy", "optimistic"):
         greedy = jnp.argmax(q, axis=1).astype(jnp.int32)
         return mutate(u[1], u[2], greedy, params.epsilon, k)
     weights = fitness if config.selection == "paper" else xcs_weights(fitness, q, params.xcs_eps)

@@ -54,7 +54,7 @@ def _score(fcs: deploy.FCS):
     """Each individual's selection score in the FCS's own selection mode (``xcs``:
     fitness x shifted q with the learner's own ``xcs_eps``, as ``fqjax.core.ga``)."""
     selection = fcs.config.get("selection", "paper")
-    if selection == "egreedy":
+    if selection in ("egreedy", "optimistic"):
         return fcs.q
     if selection == "xcs":
         eps = np.float32((fcs.params or {}).get("xcs_eps", 0.01))

@@ -49,8 +49,12 @@ def _base_value(key, set_kw, env="chase_ball"):
     from fqjax.env import make_env
     from fqjax.partitions import default_config
     env_obj = make_env(env)
-    config = default_config(env_obj)
-    if key in {f.name for f in dataclasses.fields(Config)}:
+    fields = {f.name for f in dataclasses.fields(Config)}
+    try:
+        config = default_config(env_obj, **{k: v for k, v in set_kw.items() if k in fields})
+    except (TypeError, ValueError) as err:
+        raise SweepError(f"--set: {err}") from None
+    if key in fields:
         return getattr(config, key)
     params = default_params(config, env_obj)
     target, name = (params.env, key[4:]) if key.startswith("env.") else (params, key)

@@ -132,6 +132,7 @@ def parse(text: str, source: str = "<string>") -> Sweep:
     from fqjax.partitions import default_config
     base_config = default_config(env)
     base_kw, base_params = {}, default_params(base_config, env)
+    overrides = []       # [params] entries, applied to each configuration's defaults
     for k, v in doc.get("config", {}).items():
         base_params = _apply(base_kw, base_params, k, v, f"{source}: [config]")
         if k not in _CONFIG_FIELDS:
@@ -139,12 +140,14 @@ def parse(text: str, source: str = "<string>") -> Sweep:
     for k, v in doc.get("params", {}).items():
         if k == "env" and isinstance(v, dict):
             for ek, ev in v.items():
-                base_params = _apply(base_kw, base_params, f"env.{ek}", ev,
-                                     f"{source}: [params.env]")
+                where = f"{source}: [params.env]"
+                base_params = _apply(base_kw, base_params, f"env.{ek}", ev, where)
+                overrides.append((f"env.{ek}", ev, where))
             continue
         if k in _CONFIG_FIELDS:
             raise SweepError(f"{source}: [params] {k!r} is a Config field: put it in [config]")
         base_params = _apply(base_kw, base_params, k, v, f"{source}: [params]")
+        overrides.append((k, v, f"{source}: [params]"))
     # Without any axis the sweep is the base configuration alone.
     grids = doc.get("grid", [] if "random" in doc else [{}])
     if isinstance(grids, dict):
@@ -187,11 +190,23 @@ def parse(text: str, source: str = "<string>") -> Sweep:
             points.append({k: float(np.float32(d[i])) for k, d in draws.items()})
     configs = []
     for cid, point in enumerate(points):
-        kw, params = dict(base_kw), base_params
+        # The configuration first; then its own default params (a selection mode may
+        # have defaults of its own), the file's [params], and the point's numbers.
+        kw = dict(base_kw)
         for k, v in point.items():
-            params = _apply(kw, params, k, v, f"{source}: [[grid]] {k} = {v!r}")
+            if k in _CONFIG_FIELDS:
+                _apply(kw, base_params, k, v, f"{source}: [[grid]] {k} = {v!r}")
         try:
             config = base_config.replace(**kw)
+        except (ValueError, TypeError) as err:
+            raise SweepError(f"{source}: configuration {point}: {err}") from None
+        params = default_params(config, env)
+        for k, v, where in overrides:
+            params = _apply({}, params, k, v, where)
+        for k, v in point.items():
+            if k not in _CONFIG_FIELDS:
+                params = _apply({}, params, k, v, f"{source}: [[grid]] {k} = {v!r}")
+        try:
             validate_params(params, env=env)
         except (ValueError, TypeError) as err:
             raise SweepError(f"{source}: configuration {point}: {err}") from None
