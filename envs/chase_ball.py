@@ -1,6 +1,6 @@
 """Chase-ball: a kinematic legged soccer robot that must get behind the ball.
 
-Spec sheet (SPEC §5, §9; all lengths in cm, times in s, angles in rad)
+Spec sheet (docs/design.md §5, §9; all lengths in cm, times in s, angles in rad)
 ---------------------------------------------------------------------
 Pitch       300 x 200 cm, origin at a corner, y up, heading counter-clockwise
             positive (LEFT = positive angle). Ball at (120, 125), goal centre at

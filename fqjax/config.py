@@ -65,7 +65,7 @@ class Config:
         NEAR/MEDIUM/FAR and RIGHT/AHEAD/LEFT). The rules are the full grid,
         row-major over inputs (3 x 3 x 3: rule m = 9 i_d + 3 i_b + i_g).
       num_actions: the number of commands (the env's ``command_names``).
-      membership: ``triangle`` (strong partition with shoulders, SPEC §1),
+      membership: ``triangle`` (strong partition with shoulders, design.md §1),
         ``trapezoid`` (strong, with plateaus of width ``plateau`` of each gap), or
         ``gaussian`` (normalised per input, so still a strong partition).
       tnorm: ``product`` (default) or ``min`` for the rule firing strength (Eq. 2).

@@ -2,7 +2,7 @@
 
 Imports no JAX.
 
-Written the way a researcher would write it from the paper and SPEC, with no
+Written the way a researcher would write it from the paper and docs/design.md, with no
 JAX and none of the trainer's tricks (no winner columns, no masks): the parity
 tests check the JAX learner against it step by step, and the benchmark uses it
 as the speed baseline. Random numbers come in from the caller, so a test can feed
@@ -166,7 +166,7 @@ def roulette(u, w):
 
 
 class Learner:
-    """One ABFQL learner with full f32[rules, actions] tables (SPEC §1–3)."""
+    """One ABFQL learner with full f32[rules, actions] tables (design.md §1-3)."""
 
     def __init__(self, cfg, params, max_steps=100):
         self.cfg, self.p, self.T = cfg, params, max_steps

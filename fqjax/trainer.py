@@ -83,6 +83,12 @@ class Result:
     def learner_key(self, i: int):
         return jax.random.fold_in(jnp.asarray(self.key), int(self.learner_ids[i]))
 
+    def save(self, path) -> None:
+        """Writes the run to ``path`` (``.npz``, atomic); ``fqjax.load_result`` reads it
+        back, and ``fqjax.train(None, init=...)`` continues it bit-identically."""
+        from fqjax.result_file import save_result
+        save_result(path, self)
+
 
 def as_key(key):
     """Raw ``u32[2]`` key data from an int seed or a key array (raw or typed)."""
@@ -305,12 +311,13 @@ def _pad_rows(tree, pad):
 
 
 def prepare(root, config: Config, params_b: Params, ids, env, devices=None, pad_to=None,
-            pad_from=None):
+            pad_from=None, state0=None):
     """Keys, initial state (learner-last) and params, padded and placed on the devices.
 
     Learners are padded with extra ids to at least ``pad_to`` and to a whole
-    number of 16-lane vectors per device. Returns (keys, state, params,
-    (init, block) programs).
+    number of 16-lane vectors per device. ``state0`` (a learner-first
+    :class:`LearnerState` on the host) continues from that state instead of a fresh
+    one. Returns (keys, state, params, (init, block) programs).
     """
     devices = list(jax.local_devices() if devices is None else devices)
     if not devices:
@@ -322,7 +329,11 @@ def prepare(root, config: Config, params_b: Params, ids, env, devices=None, pad_
     programs = _programs(config, env, devices)
     keys_ = _shard_first(keys.learner_keys(root, jnp.asarray(run_ids)), mesh)
     run_params = _shard_first(run_params, mesh)
-    state = _shard_last(programs[0](keys_, run_params), mesh)
+    if state0 is None:
+        state = _shard_last(programs[0](keys_, run_params), mesh)
+    else:
+        state = _shard_last(jax.tree.map(lambda x: np.moveaxis(x, 0, -1),
+                                         _pad_rows(state0, pad)), mesh)
     return keys_, state, run_params, programs
 
 
@@ -357,9 +368,10 @@ def _chunks(n: int, chunk_size: int):
 
 
 def train(key, config: Config | None = None, params: Params | None = None,
-          num_learners: int = 1, env=None, *, learner_ids=None, devices=None,
+          num_learners: int | None = None, env=None, *, learner_ids=None, devices=None,
           chunk_size: int | None = None, pad_to: int | None = None,
-          callback: Callable[[int, BlockOutput], None] | None = None) -> Result:
+          callback: Callable[[int, BlockOutput], None] | None = None,
+          init: Result | None = None) -> Result:
     """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
 
     Args:
@@ -369,7 +381,7 @@ def train(key, config: Config | None = None, params: Params | None = None,
       params: numeric hyperparameters; each leaf a scalar (shared) or with shape
         ``(num_learners,)`` (default ``default_params(config, env)``). Environment
         numbers come from ``params.env`` (None: the env's own, ``env.params``).
-      num_learners: N.
+      num_learners: N (default 1, or init's).
       env: the environment: an object with the protocol of :mod:`fqjax.env`, or a
         name for :func:`fqjax.make_env` (default chase-ball); its ``max_steps`` is
         the trial length.
@@ -389,14 +401,28 @@ def train(key, config: Config | None = None, params: Params | None = None,
         with different ``num_learners`` share one compiled program (the sweep
         runner's last, smaller chunk). Results do not depend on it.
       callback: called as ``callback(block, BlockOutput)`` (NumPy) after each block.
+      init: a :class:`Result` (e.g. ``fqjax.load_result(path)``) to continue: runs
+        ``config.blocks`` more blocks from its final state, with its key, learner
+        ids, env and params (unless given), the trials numbered on from its last;
+        returns the whole history. Bit for bit the same as one run of the total
+        length (an exploration schedule spans the total: its new trials follow it).
     """
+    if init is not None:
+        env = init.env if env is None else env
+        config = init.config if config is None else config   # blocks: how many more
     env = envcall.resolve(env)
     if config is None:
         from fqjax.partitions import default_config
         config = default_config(env)
     if not isinstance(config, Config):
         raise TypeError(f"config must be fqjax.Config, got {type(config).__name__}")
-    num_learners = _check_count("num_learners", num_learners, allow_none=False)
+    done = 0
+    if init is not None:
+        key, num_learners, learner_ids, params, done = _continuation(
+            init, key, config, num_learners, learner_ids, params, env)
+        config = config.replace(blocks=done + config.blocks)
+    num_learners = _check_count("num_learners", 1 if num_learners is None else num_learners,
+                                allow_none=False)
     if params is None:
         from fqjax.config import default_params
         params = default_params(config, env)
@@ -416,12 +442,16 @@ def train(key, config: Config | None = None, params: Params | None = None,
     runs = []
     for lo, hi in bounds:
         sl = jax.tree.map(lambda x: x[lo:hi], pb_host)
+        s0 = None if init is None else jax.tree.map(lambda x: np.asarray(x)[lo:hi], init.state)
         runs.append(list(prepare(root, config, sl, ids[lo:hi], env, devices,
                                  pad_to=max(per_chunk, pad_to or 0),
-                                 pad_from=int(ids.max()) + 1)))
+                                 pad_from=int(ids.max()) + 1, state0=s0)))
     block_all = runs[0][3][1]
     outs = []
-    for b in range(config.blocks):
+    if init is not None:    # the history so far (its last block's FCSs are not kept)
+        outs.append(BlockOutput(np.asarray(init.payoff), np.asarray(init.success),
+                                np.asarray(init.steps), None))
+    for b in range(done, config.blocks):
         parts = []
         for (lo, hi), run in zip(bounds, runs):
             keys_, state, run_params, _ = run
@@ -439,6 +469,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
         lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
                                     for x, (lo, hi) in zip(xs, bounds)]),
         *[jax.device_get(run[1]) for run in runs])
+    if config.blocks == done:
+        raise ValueError("init: continue with config.blocks >= 1 more blocks")
     last = outs[-1]
     if config.best == "retest":
         pay, _ = _evaluate(root, ids, last.winners, pb_host, config, env, devices, chunk_size,
@@ -455,6 +487,34 @@ def train(key, config: Config | None = None, params: Params | None = None,
                   best_fcs=last.winners[rows, best_j], best_payoff=score[rows, best_j],
                   state=state, config=config, params=pb_host,
                   key=np.asarray(root), learner_ids=ids, env=env)
+
+
+def _continuation(init: Result, key, config: Config, num_learners, learner_ids, params, env):
+    """Checks that ``init`` can be continued with these arguments; returns (key,
+    num_learners, learner_ids, params, blocks done)."""
+    if not isinstance(init, Result):
+        raise TypeError(f"init must be a fqjax.Result (fqjax.load_result), got "
+                        f"{type(init).__name__}")
+    if config.replace(blocks=1, best="payoff") != init.config.replace(blocks=1, best="payoff"):
+        raise ValueError("init: the config differs from the run's (only blocks and best may "
+                         f"change): {config} vs {init.config}")
+    if envcall.spec(env) != envcall.spec(envcall.resolve(init.env)):
+        raise ValueError(f"init: the env differs from the run's: {envcall.spec(env)} vs "
+                         f"{envcall.spec(envcall.resolve(init.env))}")
+    root = np.asarray(init.key)
+    if key is not None and not np.array_equal(np.asarray(as_key(key)), root):
+        raise ValueError(f"init: key {key!r} differs from the run's root key {root.tolist()} "
+                         "(pass key=None to continue with it)")
+    n = init.num_learners
+    if num_learners not in (None, n):
+        raise ValueError(f"init: the run has {n} learners, num_learners = {num_learners}")
+    ids = np.asarray(init.learner_ids)
+    if learner_ids is not None and not np.array_equal(np.asarray(learner_ids), ids):
+        raise ValueError("init: learner_ids differ from the run's")
+    if init.payoff.shape[1] != init.config.num_trials:
+        raise ValueError(f"init: the run holds {init.payoff.shape[1]} trials, its config "
+                         f"{init.config.num_trials}")
+    return root, n, ids, init.params if params is None else params, init.config.blocks
 
 
 def _evaluate(root, ids, winners, params_b, config: Config, env, devices, chunk_size,

@@ -28,3 +28,18 @@ def test_wilson_ci():
     rate, lo, hi = wilson_ci(80, 100)
     assert rate == 0.8 and abs(lo - 0.7112) < 1e-3 and abs(hi - 0.8666) < 1e-3
     assert wilson_ci(0, 10)[1] == 0.0
+
+
+def test_vectorised_bootstrap_agrees_with_scipys():
+    """The same percentile interval as scipy.stats.bootstrap, up to Monte Carlo error
+    (bounds within 10% of the interval's width), on skewed and binary columns."""
+    from scipy.stats import bootstrap
+    rng = np.random.default_rng(3)
+    x = np.stack([rng.exponential(0.2, 3000), (rng.random(3000) < 0.1).astype(float)], 1)
+    mean, lo, hi = bootstrap_mean_ci(x, n_resamples=4000)
+    ref = bootstrap((x,), np.mean, axis=0, n_resamples=4000, method="percentile",
+                    rng=np.random.default_rng(0)).confidence_interval
+    width = ref.high - ref.low
+    np.testing.assert_allclose(lo, ref.low, atol=0.1 * width.max())
+    np.testing.assert_allclose(hi, ref.high, atol=0.1 * width.max())
+    np.testing.assert_allclose(mean, x.mean(0))

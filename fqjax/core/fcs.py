@@ -1,4 +1,4 @@
-"""The fuzzy classifier system in use: global action and Q value (SPEC §1, Eq. 3).
+"""The fuzzy classifier system in use: global action and Q value (design.md §1, Eq. 3).
 
 The FCS is one winner action per rule; within a trial the winners are fixed, so
 these functions take the winners as a one-hot mask ``f32[rules, actions]``

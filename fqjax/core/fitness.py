@@ -1,4 +1,4 @@
-"""Accuracy-based fitness (SPEC §3; Eqs. 9, 10)."""
+"""Accuracy-based fitness (design.md §3; Eqs. 9, 10)."""
 from __future__ import annotations
 
 import jax.numpy as jnp

@@ -1,4 +1,4 @@
-"""Fuzzy partitions, memberships and normalised rule firing strengths (SPEC §1, Eq. 2).
+"""Fuzzy partitions, memberships and normalised rule firing strengths (design.md §1, Eq. 2).
 
 Every function here is written for one observation; batch it with ``jax.vmap``, or
 give the inputs trailing batch axes (obs ``f32[3, B...]`` gives phi

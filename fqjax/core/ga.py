@@ -1,4 +1,4 @@
-"""The niching GA that picks each rule's winner, and the selection modes (SPEC §3).
+"""The niching GA that picks each rule's winner, and the selection modes (design.md §3).
 
 One sub-population per rule: its K candidate actions. Written for one learner
 (all rules at once, since the rules' sub-populations are independent; rule axis
@@ -47,7 +47,7 @@ def mutate(u_flip, u_pick, winners, p_mut, k: int):
 
 
 def xcs_weights(fitness, q, xcs_eps):
-    """XCS-style roulette weights ``f_m^k (q_m^k - min_k q_m^k + eps)`` (SPEC §9)."""
+    """XCS-style roulette weights ``f_m^k (q_m^k - min_k q_m^k + eps)`` (design.md §3)."""
     return fitness * (q - jnp.min(q, axis=1, keepdims=True) + xcs_eps)
 
 

@@ -1,4 +1,4 @@
-"""Fuzzy SARSA(lambda) credit assignment (SPEC §2; Eqs. 5, 6, 7, 12).
+"""Fuzzy SARSA(lambda) credit assignment (design.md §2; Eqs. 5, 6, 7, 12).
 
 Written for one transition of one learner. The tables (q, traces) may be the full
 ``f32[rules, actions]`` arrays with a one-hot winner mask, or just the winners'
@@ -38,6 +38,6 @@ def replace_traces(e_tm1, phi_t, credit_mask, gamma, lambda_):
 def update_q(q, e_t, dq_total, beta, q_max):
     """Eq. (7): ``q_m^k <- q_m^k + beta dQ e(m, k)``, clipped to [-q_max, q_max].
 
-    (Eq. 7 read with e = phi, SPEC §9; the clip is a documented divergence guard.)
+    (Eq. 7 read with e = phi, design.md §2; the clip is a documented divergence guard.)
     """
     return jnp.clip(q + beta * dq_total * e_t, -q_max, q_max)

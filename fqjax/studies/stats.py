@@ -1,4 +1,4 @@
-"""Intervals across learners: bootstrap for means, Wilson for rates (SPEC §9), and
+"""Intervals across learners: bootstrap for means, Wilson for rates (design.md §10), and
 the two-configuration comparisons of seed studies.
 
 Host-side only (NumPy/SciPy); nothing here runs under jit.
@@ -9,9 +9,9 @@ import numpy as np
 
 #: Above this many learners the percentile bootstrap is replaced by the normal
 #: (CLT) interval mean +- z s / sqrt(n): at n = 100,000 the two agree to 1e-5
-#: (measured), and the bootstrap would cost seconds per column.
+#: (measured; ``tests/test_stats.py`` checks agreement at 20,000).
 MAX_BOOTSTRAP = 10_000
-_BATCH_ELEMENTS = 20_000_000     # bounds the bootstrap's memory (~160 MB of f64)
+_BATCH_ELEMENTS = 4_000_000      # resample indices held at once (bounds the memory: 48 MB)
 
 
 def _scipy_stats():
@@ -22,13 +22,32 @@ def _scipy_stats():
     return scipy.stats
 
 
+def bootstrap_means(data, n_resamples: int = 2000, seed: int = 0):
+    """``f64[n_resamples, cols]``: the means of every column of ``data`` f64[N, cols]
+    over ``n_resamples`` resamples of its N rows with replacement, vectorised: each
+    batch of resamples draws N row indices per resample, counts them into a matrix C
+    (how often each row was drawn), and its means are one matrix product
+    ``C @ data / N``."""
+    data = np.asarray(data, np.float64)
+    n = data.shape[0]
+    rng = np.random.default_rng(seed)
+    batch = max(1, min(n_resamples, _BATCH_ELEMENTS // max(n, 1)))
+    out = np.empty((n_resamples, data.shape[1]))
+    for start in range(0, n_resamples, batch):
+        b = min(batch, n_resamples - start)
+        idx = rng.integers(0, n, (b, n), dtype=np.int64) + (np.arange(b) * n)[:, None]
+        counts = np.bincount(idx.ravel(), minlength=b * n).reshape(b, n).astype(np.float64)
+        out[start:start + b] = counts @ data / n
+    return out
+
+
 def bootstrap_mean_ci(x, confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0,
                       max_bootstrap: int = MAX_BOOTSTRAP):
     """(mean, low, high) of ``x`` f[N, ...] over axis 0.
 
-    Percentile bootstrap (scipy) for N <= ``max_bootstrap``, else the normal
-    interval. Columns whose values are all equal (or N = 1) get a zero-width
-    interval.
+    Percentile bootstrap (:func:`bootstrap_means`, every column from the same
+    resamples) for N <= ``max_bootstrap``, else the normal interval. Columns whose
+    values are all equal (or N = 1) get a zero-width interval.
     """
     x = np.asarray(x, np.float64)
     flat = x.reshape(x.shape[0], -1)
@@ -42,13 +61,9 @@ def bootstrap_mean_ci(x, confidence: float = 0.95, n_resamples: int = 2000, seed
             / np.sqrt(n)
         lo[varying], hi[varying] = mean[varying] - half, mean[varying] + half
     elif varying.any():
-        data = flat[:, varying]
-        res = _scipy_stats().bootstrap(
-            (data,), np.mean, axis=0, confidence_level=confidence,
-            n_resamples=n_resamples, method="percentile", rng=np.random.default_rng(seed),
-            batch=max(1, _BATCH_ELEMENTS // data.size))
-        lo[varying] = res.confidence_interval.low
-        hi[varying] = res.confidence_interval.high
+        means = bootstrap_means(flat[:, varying], n_resamples, seed)
+        tail = 100 * (1 - confidence) / 2
+        lo[varying], hi[varying] = np.percentile(means, [tail, 100 - tail], axis=0)
     shape = x.shape[1:]
     return mean.reshape(shape), lo.reshape(shape), hi.reshape(shape)
 

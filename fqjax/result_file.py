@@ -1,0 +1,140 @@
+"""Saved runs: ``Result.save(path)`` and ``fqjax.load_result(path)``.
+
+A result file is one NumPy ``.npz`` archive (written atomically: complete or absent)
+holding every array of a :class:`fqjax.Result` losslessly (payoffs, successes,
+steps, best FCSs, the final learner state, the params of every learner, the root
+key and learner ids) and a JSON header: the format and version, the config, the
+environment's ``make_env`` spec and the fqjax version. ``load_result`` checks the
+format, the version, every array's presence, shape and dtype, and fails with
+:class:`ResultFileError` naming the problem. A loaded result continues
+bit-identically: ``fqjax.train(None, init=fqjax.load_result(path))``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+
+FORMAT = "fqjax-result"
+VERSION = 1
+_STATE = ("q", "dq", "fitness", "winners", "fired")
+
+
+class ResultFileError(ValueError):
+    """A result file is missing, damaged, of another version or inconsistent."""
+
+
+def _require(cond, msg):
+    if not cond:
+        raise ResultFileError(msg)
+
+
+def save_result(path, result) -> None:
+    """Writes ``result`` to ``path`` (``.npz``), atomically."""
+    import jax
+
+    from fqjax import __version__, io
+    from fqjax.config import env_leaves
+    from fqjax.env import resolve, spec
+    env = resolve(result.env)
+    header = {"format": FORMAT, "version": VERSION, "fqjax": __version__,
+              "config": dataclasses.asdict(result.config), "env": spec(env),
+              "learners": int(result.num_learners)}
+    arrays = {"payoff": result.payoff, "success": result.success, "steps": result.steps,
+              "best_fcs": result.best_fcs, "best_payoff": result.best_payoff,
+              "key": np.asarray(result.key), "learner_ids": result.learner_ids}
+    for name in _STATE:
+        arrays[f"state.{name}"] = np.asarray(getattr(result.state, name))
+    params = jax.device_get(result.params)
+    for f in dataclasses.fields(params):
+        if f.name != "env":
+            arrays[f"params.{f.name}"] = np.asarray(getattr(params, f.name))
+    for path_, leaf in env_leaves(params.env):
+        arrays[f"params.{path_}"] = np.asarray(leaf)
+    arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
+    with io.atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+
+def load_result(path, env=None):
+    """Reads and checks a result file; returns a :class:`fqjax.Result`. ``env``: the
+    environment (default: rebuilt from the file's spec with ``fqjax.make_env``)."""
+    import jax
+
+    from fqjax.config import Config, Params, env_leaves
+    from fqjax.env import resolve, spec
+    from fqjax.learner import LearnerState
+    from fqjax.trainer import Result
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise ResultFileError(f"result file {path}: no such file") from None
+    except Exception as err:  # a truncated or foreign file: zipfile / pickle errors
+        raise ResultFileError(f"result file {path} is not a readable .npz archive "
+                              f"(truncated?): {err}") from None
+    _require("header" in data, f"result file {path}: no header (not an fqjax result)")
+    try:
+        head = json.loads(bytes(data.pop("header")).decode())
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise ResultFileError(f"result file {path}: the header is not valid JSON") from None
+    _require(isinstance(head, dict) and head.get("format") == FORMAT,
+             f"result file {path}: format must be {FORMAT!r}")
+    _require(head.get("version") == VERSION, f"result file {path}: version "
+             f"{head.get('version')!r} is not supported (this fqjax reads {VERSION})")
+    try:
+        cfg = dict(head["config"])
+        cfg["centers"] = tuple(tuple(r) for r in cfg["centers"])
+        config = Config(**cfg)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ResultFileError(f"result file {path}: bad config: {err}") from None
+    if env is None:
+        try:
+            env = resolve(dict(head["env"]))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ResultFileError(f"result file {path}: cannot rebuild its env {head.get('env')}"
+                                  f" ({err}); pass env=") from None
+    env = resolve(env)
+    _require(spec(env).get("name") == head["env"].get("name"),
+             f"result file {path}: trained on {head['env'].get('name')!r}, not "
+             f"{spec(env).get('name')!r}")
+    n, trials, m, k = int(head["learners"]), config.num_trials, config.num_rules, \
+        config.num_actions
+    want = {"payoff": ((n, trials), np.float32), "success": ((n, trials), np.bool_),
+            "steps": ((n, trials), np.int32), "best_fcs": ((n, m), np.int32),
+            "best_payoff": ((n,), np.float32), "key": ((2,), np.uint32),
+            "learner_ids": ((n,), np.int32), "state.q": ((n, m, k), np.float32),
+            "state.dq": ((n, m, k), np.float32), "state.fitness": ((n, m, k), np.float32),
+            "state.winners": ((n, m), np.uint8)}
+    for name, (shape, dtype) in want.items():
+        _require(name in data, f"result file {path}: array {name!r} is missing")
+        a = data[name]
+        _require(a.shape == shape and a.dtype == dtype, f"result file {path}: {name} is "
+                 f"{a.dtype}{list(a.shape)}, expected {np.dtype(dtype).name}{list(shape)}")
+    _require("state.fired" in data and data["state.fired"].shape == (n, m),
+             f"result file {path}: state.fired must have shape {(n, m)}")
+    learner = {}
+    for f in dataclasses.fields(Params):
+        if f.name == "env":
+            continue
+        name = f"params.{f.name}"
+        _require(name in data and data[name].shape == (n,),
+                 f"result file {path}: {name} must have shape ({n},)")
+        learner[f.name] = data[name]
+    leaves, tree = jax.tree.flatten(env.params)
+    paths = [p for p, _ in env_leaves(env.params)]
+    env_leaf = []
+    for p_, default in zip(paths, leaves):
+        name = f"params.{p_}"
+        shape = (n,) + np.shape(default)
+        _require(name in data and data[name].shape == shape,
+                 f"result file {path}: {name} must have shape {shape} for {spec(env)['name']}")
+        env_leaf.append(data[name])
+    params = Params(**learner, env=jax.tree.unflatten(tree, env_leaf))
+    state = LearnerState(**{s: data[f"state.{s}"] for s in _STATE})
+    return Result(payoff=data["payoff"], success=data["success"], steps=data["steps"],
+                  best_fcs=data["best_fcs"], best_payoff=data["best_payoff"], state=state,
+                  config=config, params=params, key=data["key"],
+                  learner_ids=data["learner_ids"], env=env)
