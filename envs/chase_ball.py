@@ -381,7 +381,8 @@ class ChaseBall(brax_base.Env):
     # Hashable by its settings, so jitted trainers can take the env as static.
     def _key(self):
         return (type(self), self.max_steps, self.start,
-                tuple(np.asarray(x).tolist() for x in jax.tree_util.tree_leaves(self.params)))
+                tuple((np.shape(x), tuple(np.ravel(np.asarray(x)).tolist()))
+                      for x in jax.tree_util.tree_leaves(self.params)))
 
     def __hash__(self):
         return hash(self._key())

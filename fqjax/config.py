@@ -314,6 +314,17 @@ def env_leaves(tree, prefix="env"):
     return out
 
 
+def env_defaults(env):
+    """One learner's env numbers: the env's params class built with its own defaults
+    (so ``env.params`` may itself hold per-learner arrays), or ``env.params``."""
+    try:
+        own = type(env.params)()
+    except TypeError:
+        return env.params
+    import jax
+    return own if jax.tree.structure(own) == jax.tree.structure(env.params) else env.params
+
+
 def validate_params(params: Params, num_learners: int | None = None, env=None) -> dict[str, bool]:
     """Checks every leaf on the host, before anything compiles; returns {path: batched?}.
 
@@ -347,10 +358,18 @@ def validate_params(params: Params, num_learners: int | None = None, env=None) -
     import jax
     want, got = jax.tree.structure(env.params), jax.tree.structure(env_params)
     if want != got:
+        given = dict(env_leaves(env_params))
+        for path, _ in env_leaves(env.params):      # name the first leaf that is not a number
+            if path not in given:
+                value = env_params
+                for part in path.split(".")[1:]:
+                    value = getattr(value, part, value[part] if isinstance(value, dict)
+                                    and part in value else None)
+                raise TypeError(f"params.{path} must be a number or array, got {value!r}")
         raise TypeError(f"params.env must have the structure of {type(env).__name__}'s "
                         f"params ({type(env.params).__name__}), got "
                         f"{type(env_params).__name__}")
-    defaults = dict(env_leaves(env.params))
+    defaults = dict(env_leaves(env_defaults(env)))
     for path, leaf in env_leaves(env_params):
         default = np.asarray(defaults[path])
         _, batched[path] = _check_leaf(path, leaf, num_learners,

@@ -10,6 +10,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from fqjax import keys
 from fqjax.config import Config, Params
@@ -73,19 +74,35 @@ def test_run(key, winners, index, params: Params, config: Config, env) -> Rollou
     return play(key, winners, start, params, config, env)
 
 
-def rollout(env, fcs, start=None, *, key=None, params: Params | None = None,
+def rollout(env, fcs=None, start=None, *, key=None, params: Params | None = None,
             config: Config | None = None, index: int = 0) -> Rollout:
-    """Greedy test of one FCS (winners ``i32[rules]``) of ``env``, noise on.
+    """Greedy test of one FCS, noise on: the steps, states and commands of one run.
 
-    ``start``: a start state of the env (chase-ball: a pose ``(x cm, y cm, rad)``);
-    None uses the env's test start ``index``. ``params`` and ``config`` default to
-    the env's (:func:`fqjax.default_params`, :func:`fqjax.default_config`); pass a
-    :class:`fqjax.Result`'s to replay its learners. The default key is
-    ``PRNGKey(0)``; the trainer tests learner i with ``fqjax.keys.test_key``.
+    ``rollout(result, i)``: learner ``i`` of a :class:`fqjax.Result` (its best FCS,
+    env, config and params), from test start ``index`` with the key of the learner's
+    greedy-test run ``index`` (as ``fqjax.evaluate``), unless given.
+    ``rollout(env, fcs, start)``: FCS ``fcs`` (winners i32[rules]) of ``env`` from
+    ``start`` (a start state, e.g. a chase-ball pose ``(x cm, y cm, rad)``; None: the
+    env's test start ``index``), with ``params`` and ``config`` defaulting to the
+    env's (:func:`fqjax.default_params`, :func:`fqjax.default_config`) and ``key`` to
+    ``PRNGKey(0)``.
     """
     from fqjax.env import resolve
     from fqjax.partitions import default_config
+    from fqjax.trainer import Result
+    if isinstance(env, Result):
+        result, i = env, fcs
+        if not isinstance(i, (int, np.integer)) or isinstance(i, bool) \
+                or not 0 <= i < result.num_learners:
+            raise ValueError(f"rollout(result, i): i must be a learner index in "
+                             f"[0, {result.num_learners}), got {i!r}")
+        env, fcs, config = resolve(result.env), result.best_fcs[i], result.config
+        params = jax.tree.map(lambda x: np.asarray(x)[i], result.params) if params is None \
+            else params
+        key = keys.test_key(jnp.asarray(result.learner_key(i)), index) if key is None else key
     env = resolve(env)
+    if fcs is None:
+        raise ValueError("rollout(env, fcs, ...): give the FCS (winners i32[rules])")
     config = default_config(env) if config is None else config
     if params is None:
         from fqjax.config import default_params

@@ -27,7 +27,7 @@ import numpy as np
 
 from fqjax import env as envcall
 from fqjax import keys, schedules
-from fqjax.config import Config, Params, env_leaves, validate_params
+from fqjax.config import Config, Params, env_defaults, env_leaves, validate_params
 from fqjax.core import ga, rng
 from fqjax.greedy import test_run
 from fqjax.learner import (
@@ -112,7 +112,7 @@ def broadcast_params(params: Params, num_learners: int, env=None) -> Params:
     validate_params(params, num_learners, env)
     if params.env is None:
         params = params.replace(env=env.params)
-    kinds = [np.asarray(x) for _, x in env_leaves(env.params)]
+    kinds = [np.asarray(x) for _, x in env_leaves(env_defaults(env))]
 
     def cast(x, default):
         x, dtype = np.asarray(x), default.dtype

@@ -121,6 +121,19 @@ def test_roulette_distribution_and_guards():
     assert int(wheel(jnp.float32(1 - 2 ** -24), w)) == 2   # never past the last positive
 
 
+def test_roulette_with_weights_near_float32_max():
+    """Fitness may be as large as eta (up to float32's max): the wheel still picks only
+    positive-weight individuals, in proportion (its running sum would overflow to inf;
+    without the clamp to the last positive weight the index falls off the row)."""
+    big = np.float32(np.finfo(np.float32).max / 2)
+    w = jnp.array([0.0, big, big, 0.0, big / 2, 0.0])
+    u = jnp.concatenate([jnp.array([0.0, 1 - 2 ** -24]), jnp.linspace(0, 1, 4000, endpoint=False)])
+    idx = np.asarray(jax.vmap(lambda x: ga.roulette(x[None], w[None])[0])(u))
+    assert set(idx.tolist()) <= {1, 2, 4}
+    counts = np.bincount(idx[2:], minlength=6) / 4000
+    np.testing.assert_allclose(counts, [0, 0.4, 0.4, 0, 0.2, 0], atol=2e-3)
+
+
 def test_mutation_and_egreedy():
     winners = jnp.array([0, 1, 2])
     out = ga.mutate(jnp.array([0.05, 0.5, 0.09]), jnp.array([0.99, 0.0, 0.5]), winners, 0.1, 6)

@@ -62,17 +62,45 @@ def test_random_bad_sweep_entries_give_sweep_errors(table, key, value):
         spec = sw.parse(text)
     except sw.SweepError:
         return
-    # What parses must be a sweep that could run: checked configs and params.
+    # What parses must be a sweep that could run, and must do what the entry says.
     assert spec.configs and spec.seeds >= 1 and spec.chunk >= 1
+    _check_valid(spec)
+    _, _, config, params = spec.configs[0]
+    if table == "[sweep]":
+        assert getattr(spec, key) == value
+    elif table == "[config]":
+        got = getattr(config, key)
+        assert got == (tuple(tuple(r) for r in value) if key == "centers" else value)
+    elif table == "[params]":
+        assert np.float32(getattr(params, key)) == np.float32(value)
+    elif table == "[params.env]":
+        assert np.asarray(getattr(params.env, key)).item() == value
+    elif table == "[[grid]]":
+        axis = [point[key] for _, point, _, _ in spec.configs]
+        assert set(map(repr, axis)) == set(map(repr, value))
+    elif table == "[[random]]":
+        assert key == "n" and len(spec.configs) == value
+
+
+def _check_valid(spec):
+    """Every configuration of a parsed sweep passes the trainer's own checks."""
+    import fqjax
+    for _, _, config, params in spec.configs:
+        assert isinstance(config, fqjax.Config)
+        fqjax.validate_params(params, env=spec.env)
 
 
 @settings(max_examples=200, deadline=None)
 @given(cut=st.integers(0, len(GOOD_SWEEP)), junk=st.text(max_size=6))
 def test_randomly_damaged_sweep_files_give_sweep_errors(cut, junk):
+    text = GOOD_SWEEP[:cut] + junk + GOOD_SWEEP[cut + len(junk):]
     try:
-        sw.parse(GOOD_SWEEP[:cut] + junk + GOOD_SWEEP[cut + len(junk):])
+        spec = sw.parse(text)
     except sw.SweepError:
-        pass
+        return
+    _check_valid(spec)      # what parses is a sweep that could run
+    if text == GOOD_SWEEP:  # no damage: the same sweep
+        assert len(spec.configs) == 6
 
 
 @pytest.fixture(scope="module")

@@ -50,8 +50,10 @@ def run_both(config, params, max_steps, trials, seed=0):
     trial = jax.jit(run_trial, static_argnums=(4, 5))
     key = jax.random.PRNGKey(seed)
     state = init(key, params, config)
-    learner = ref.Learner(config, ref.params_dict(params), max_steps)
-    learner.q, learner.f = np.asarray(state.q).copy(), np.asarray(state.fitness).copy()
+    learner = ref.Learner(config, ref.params_dict(params), max_steps)   # its own init
+    np.testing.assert_array_equal(np.asarray(state.q), learner.q)
+    np.testing.assert_array_equal(np.asarray(state.fitness), learner.f)
+    np.testing.assert_array_equal(np.asarray(state.dq), learner.dq)
     for t in range(trials):
         tkey = jax.random.fold_in(key, t)
         pose = ref.PAPER_POSES[t % 2]
@@ -80,6 +82,32 @@ def test_trials_match_reference(name):
     config = fqjax.Config(**CONFIGS[name])
     for t, state, out, learner, r in run_both(config, params_for_test(), 100, trials=4):
         assert_same(state, out, learner, r, f"{name}, trial {t}")
+
+
+#: Numbers the default parity cases never reach: initial q and fitness of their own,
+#: a threshold on rule activity, q pressed against its clip, the camera off.
+EDGES = {
+    "init_values": dict(q_init=0.02, f_init=0.3),
+    "phi_min": dict(phi_min=0.05),
+    "q_clip": dict(q_max=0.005, q_init=0.004, alpha=0.9, beta=1.0),
+    "camera_off": dict(camera=False),
+}
+
+
+@pytest.mark.parametrize("name", sorted(EDGES))
+@pytest.mark.parametrize("selection", ["paper", "egreedy"])
+def test_edge_params_match_reference(name, selection):
+    kw = dict(EDGES[name])
+    camera = kw.pop("camera", True)
+    params = params_for_test().replace(**kw)
+    params = params.replace(env=params.env.replace(camera=camera))
+    config = fqjax.Config(selection=selection)
+    clipped = False
+    for t, state, out, learner, r in run_both(config, params, 100, trials=3, seed=11):
+        assert_same(state, out, learner, r, f"{name}, {selection}, trial {t}")
+        clipped |= bool(np.any(np.abs(learner.q) >= float(params.q_max) - 1e-9))
+    if name == "q_clip":
+        assert clipped, "the q guard was never reached"
 
 
 @pytest.mark.parametrize("name", ["default", "ga_step"])
@@ -117,7 +145,6 @@ def test_trainer_matches_per_learner_trials_and_reference(name):
         lkey = jax.random.fold_in(root, i)
         state = init(lkey, params, config)
         learner = ref.Learner(config, ref.params_dict(params), 100)
-        learner.q, learner.f = np.asarray(state.q).copy(), np.asarray(state.fitness).copy()
         for t in range(4):
             tkey = jax.random.fold_in(jax.random.fold_in(lkey, TAG_TRIAL), t)
             pose = env.test_poses[t % 2]

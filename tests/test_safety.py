@@ -8,24 +8,92 @@ from hypothesis import strategies as st
 
 import fqjax
 
-FIELDS = ["alpha", "beta", "gamma", "lambda_", "chi", "eta", "nu", "dq0", "p_mut", "epsilon",
-          "xcs_eps", "f_init", "q_init", "phi_min", "q_max"]
-BAD_VALUES = st.one_of(st.just(float("nan")), st.just(float("inf")), st.just(-float("inf")),
-                       st.floats(-1e9, -1e-6), st.text(max_size=3), st.none(),
+from fqjax.config import _RANGES
+
+FIELDS = sorted(_RANGES)
+COMMON_BAD = st.one_of(st.just(float("nan")), st.just(float("inf")), st.just(-float("inf")),
+                       st.text(max_size=3), st.none(), st.booleans(),
                        st.lists(st.floats(0, 1), min_size=2, max_size=5))
 
 
-@settings(max_examples=200, deadline=None)
-@given(field=st.sampled_from(FIELDS), value=BAD_VALUES)
-def test_random_bad_params_give_a_clear_error(field, value):
+def out_of_range(lo, hi, lo_open, hi_open):
+    """Values just outside [lo, hi] (or equal to an open end), and far outside."""
+    options = []
+    if math.isfinite(lo):
+        options += [st.floats(lo - 1e9, lo - 1e-6)] + ([st.just(lo)] if lo_open else [])
+    if math.isfinite(hi):
+        options += [st.floats(hi + 1e-6, hi + 1e9)] + ([st.just(hi)] if hi_open else [])
+    return st.one_of(*options) if options else st.nothing()
+
+
+@st.composite
+def bad_learner_value(draw):
+    field = draw(st.sampled_from(FIELDS))
+    return field, draw(st.one_of(COMMON_BAD, out_of_range(*_RANGES[field])))
+
+
+@settings(max_examples=300, deadline=None)
+@given(case=bad_learner_value())
+def test_random_bad_params_give_a_clear_error(case):
+    field, value = case
     params = fqjax.default_params().replace(**{field: value})
-    try:
+    with pytest.raises((ValueError, TypeError)) as err:
         fqjax.validate_params(params, num_learners=7)
-    except (ValueError, TypeError) as err:
-        assert f"params.{field}" in str(err)
-    else:
-        # Only values that really are valid may pass (e.g. a negative q_init).
-        assert field == "q_init" and isinstance(value, float) and math.isfinite(value)
+    assert f"params.{field}" in str(err.value), (field, value, str(err.value))
+
+
+# Chase-ball's numbers (envs/chase_ball.py): (low, high, low_open, high_open); the
+# ball's and goal's coordinates must lie on the pitch; camera is a bool.
+INF = math.inf
+ENV_RANGES = {
+    **{f: (0.0, INF, True, True) for f in ("field_width", "field_height", "dt", "d_near")},
+    **{f: (0.0, INF, False, True) for f in (
+        "v_forward", "v_diagonal", "w_diagonal", "w_turn", "motion_noise", "heading_noise",
+        "sense_noise_d", "sense_noise_angle", "memory_noise_growth", "behind_offset",
+        "success_bonus")},
+    **{f: (0.0, math.pi, True, False) for f in ("fov", "behind_ball_angle",
+                                                 "behind_goal_angle")},
+    "ball_x": (0.0, 300.0, False, False), "goal_x": (0.0, 300.0, False, False),
+    "ball_y": (0.0, 200.0, False, False), "goal_y": (0.0, 200.0, False, False),
+}
+
+
+def test_every_env_field_has_a_range_here():
+    import dataclasses
+
+    from fqjax_envs import EnvParams
+    assert set(ENV_RANGES) | {"camera"} == {f.name for f in dataclasses.fields(EnvParams)}
+
+
+@st.composite
+def bad_env_value(draw):
+    field = draw(st.sampled_from(sorted(ENV_RANGES) + ["camera"]))
+    if field == "camera":   # a bool field: numbers (even 0 / 1), text, None are refused
+        return field, draw(st.one_of(st.floats(allow_nan=True), st.integers(-3, 3),
+                                     st.text(max_size=3), st.none()))
+    return field, draw(st.one_of(COMMON_BAD, out_of_range(*ENV_RANGES[field])))
+
+
+@settings(max_examples=300, deadline=None)
+@given(case=bad_env_value())
+def test_random_bad_env_params_give_a_clear_error_before_compiling(case):
+    field, value = case
+    p = fqjax.default_params()
+    p = p.replace(env=p.env.replace(**{field: value}))
+    with pytest.raises((ValueError, TypeError)) as err:
+        fqjax.validate_params(p, num_learners=7)
+    assert f"params.env.{field}" in str(err.value), (field, value, str(err.value))
+
+
+def test_bad_env_params_stop_train_before_it_compiles():
+    from fqjax.trainer import _compiled_programs
+    before = _compiled_programs.cache_info().currsize
+    p = fqjax.default_params()
+    config = fqjax.Config(blocks=1, trials_per_block=7)   # a structure not compiled before
+    for field, value in (("dt", True), ("ball_x", 1e6), ("fov", float("nan"))):
+        with pytest.raises((ValueError, TypeError), match=f"params.env.{field}"):
+            fqjax.train(0, config, p.replace(env=p.env.replace(**{field: value})), 3)
+    assert _compiled_programs.cache_info().currsize == before
 
 
 @settings(max_examples=60, deadline=None)

@@ -24,7 +24,12 @@ def test_wheel_probabilities_match_the_ga():
                         [np.nan, -1.0, 0.5, 0.5, np.inf, 1.0],
                         [0.0] * 6], np.float32)
     p_mut = 0.1
-    expected = why.wheel(fitness[None], p_mut)[0]
+    got = why.wheel(fitness[None], p_mut)[0]
+    # By hand: the wheel over the guarded weights (NaN, -1, inf count as 0; an
+    # all-zero row is uniform), then mutation to a uniform action with p_m.
+    guarded = [[0.1, 0.2, 0.0, 0.3, 0.4, 0.0], [0, 0, 0.5, 0.5, 0, 1.0], [1.0] * 6]
+    expected = np.array([(1 - p_mut) * np.array(r) / sum(r) + p_mut / 6 for r in guarded])
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
     n = 200_000
     u = jax.random.uniform(jax.random.PRNGKey(0), (3, 3, n))
     params = fqjax.default_params().replace(p_mut=p_mut)

@@ -26,14 +26,19 @@ def roulette(u, weights):
 
     Non-finite and negative weights count as 0; if a row's weights are all 0 the
     wheel is uniform. A zero-weight individual is never chosen otherwise, and a
-    NaN fitness can never be selected.
+    NaN fitness can never be selected. A row whose sum overflows float32 is scaled
+    by its largest weight first.
     """
     w = wheel_weights(weights)
+    # Weights near float32's max (valid: eta may be that large) would overflow the
+    # running sum to inf; such a row is scaled by its largest weight first (a row
+    # whose sum is finite is left exactly as it is).
+    total = jnp.sum(w, axis=1, keepdims=True)
+    w = jnp.where(jnp.isfinite(total), w, w / jnp.max(w, axis=1, keepdims=True))
     cum = jnp.cumsum(w, axis=1)
-    idx = jnp.sum(cum <= (u * cum[:, -1])[:, None], axis=1)
-    k = jnp.arange(w.shape[1]).reshape((1, -1) + (1,) * (w.ndim - 2))
-    last_positive = jnp.max(jnp.where(w > 0.0, k, 0), axis=1)
-    return jnp.minimum(idx, last_positive).astype(jnp.int32)
+    # u * total < total for every u < 1 in float32, so the count stops at or before
+    # the last positive weight (no clamp needed; tests/test_equations.py).
+    return jnp.sum(cum <= (u * cum[:, -1])[:, None], axis=1).astype(jnp.int32)
 
 
 def uniform_index(u, k: int):
