@@ -146,6 +146,31 @@ def protocol_row(n, config, params):
             "padded_steps_per_s": n * config.num_trials * 100 / sec}
 
 
+_PLAIN_PYTHON = """
+import time, fqjax
+config = fqjax.Config()
+fqjax.train(1, config.replace(blocks=1), None, {n})      # compile
+t0 = time.perf_counter()
+r = fqjax.train(0, config, None, {n})
+sec = time.perf_counter() - t0
+import jax
+print(len(jax.devices()), sec, int(r.steps.sum()))
+"""
+
+
+def plain_python_row(n):
+    """``fqjax.train`` of the full protocol for ``n`` learners from a fresh plain
+    ``python -c`` (no XLA_FLAGS, no JAX_NUM_CPU_DEVICES), compile excluded: what a
+    user gets from Python by default."""
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
+    out = subprocess.run([sys.executable, "-c", _PLAIN_PYTHON.format(n=n)], env=env,
+                         capture_output=True, text=True, check=True).stdout.split()
+    devices, sec, live = int(out[-3]), float(out[-2]), int(out[-1])
+    return {"learners": n, "devices": devices, "wall_s": sec, "live_steps_per_s": live / sec}
+
+
 def train_row(n, config, params, repeats):
     """``fqjax.train`` as a user calls it for ``n`` learners (chunks of
     ``CHUNK_PER_DEVICE`` per device, state set-up and results to the host
@@ -229,6 +254,13 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
                        "program_temp_bytes_per_learner": r["program_temp_bytes_per_learner"]})
     log(f"\nwall time vs trials ({n_t} learners): " + ", ".join(
         f"{g['trials']} trials {g['block_s']:.2f} s" for g in growth))
+    n_py = 4096 if 4096 in sizes else max(sizes)
+    here = protocol_row(n_py, config, params)
+    py = plain_python_row(n_py)
+    log(f"\nfull protocol, {n_py} learners, compile excluded: in this fqjax process "
+        f"{here['live_steps_per_s'] / 1e6:.2f} M live learner-steps/s; from a plain `python -c` "
+        f"(no flags, {py['devices']} device(s)) {py['live_steps_per_s'] / 1e6:.2f} M/s "
+        f"({100 * py['live_steps_per_s'] / here['live_steps_per_s']:.0f}%)")
     proto = None
     if protocol_learners:
         proto = protocol_row(protocol_learners, config, params)
@@ -243,7 +275,7 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
                            repeats, log)
     result = {"machine": facts, "trainer": rows, "train": users, "numpy_reference": ref,
               "env_only": env_r, "trials_growth": growth, "protocol": proto, "envs": per_env,
-              "units": __doc__}
+              "python_vs_cli": {"here": here, "plain_python": py}, "units": __doc__}
     if out:
         from fqjax.io import write_json
         write_json(out, result)

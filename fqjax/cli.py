@@ -117,7 +117,8 @@ def _train(args) -> int:
     print(f"  success from {what}: {both_ci[0]:.3f} [{both_ci[1]:.3f}, "
           f"{both_ci[2]:.3f}] of {both.size} learners")
     print(f"\n{steps:,} live learner-steps in {wall:.1f} s ({steps / wall:,.0f} per s, "
-          f"compile included); greedy test {test_s:.1f} s, statistics {stats_s:.1f} s")
+          f"compile included)")
+    t3 = time.perf_counter()
 
     # Numbers behind the figures, then the figures.
     io.write_csv(out / "blocks.csv",
@@ -127,7 +128,14 @@ def _train(args) -> int:
                   for b in range(config.blocks)])
     io.write_csv(out / "trials.csv", ["trial", "payoff", "payoff_lo", "payoff_hi"],
                  [[t + 1, *(float(s[t]) for s in trial_pay)] for t in range(config.num_trials)])
+    import jaxlib
+
+    from fqjax import __version__
     summary = {
+        "command": "fqjax " + " ".join(sys.argv[1:]) if args.argv is None else
+        "fqjax " + " ".join(args.argv),
+        "versions": {"fqjax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__},
+        "representative": None,
         "learners": args.learners, "seed": args.seed, "env": spec(env),
         "config": dataclasses.asdict(config),
         "params": jax.tree.map(lambda x: np.asarray(x).tolist(), dataclasses.asdict(params)),
@@ -137,21 +145,21 @@ def _train(args) -> int:
                                "ci95": [float(block_pay[1][-1]), float(block_pay[2][-1])]},
         "wall_s": wall, "test_s": test_s, "stats_s": stats_s, "live_learner_steps": steps,
     }
-    io.write_json(out / "summary.json", summary)
-    with io.atomic_path(out / "result.npz") as tmp:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, payoff=result.payoff, success=result.success,
-                                steps=result.steps, best_fcs=result.best_fcs,
-                                test_payoff=test_pay, test_success=test_suc)
-    from fqjax.portable import rules
     rep = _representative(test_pay, test_suc)
+    summary["representative"] = rep
+    io.write_json(out / "summary.json", summary)
+    result.save(out / "result.npz")       # fqjax.load_result reads it; train(init=) continues
+    with io.atomic_path(out / "test.npz") as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, test_payoff=test_pay, test_success=test_suc)
+    from fqjax.portable import rules
     rules.save_fcs(out / "fcs.json", result, rep)
     counts = rules.population_summary(result.best_fcs, config.num_actions)
     fcs = rules.deploy.load(out / "fcs.json")
     table = rules.rule_table(fcs)
     io.write_csv(out / "rules_population.csv", ["rule", "if", *env.command_names],
                  [[m, f'"{table[m]["if"]}"', *counts[m].tolist()] for m in range(len(counts))])
-    written = ["blocks.csv", "trials.csv", "summary.json", "result.npz", "fcs.json",
+    written = ["blocks.csv", "trials.csv", "summary.json", "result.npz", "test.npz", "fcs.json",
                "rules_population.csv"]
     try:
         from fqjax import plots
@@ -182,8 +190,22 @@ def _train(args) -> int:
         written += ["learning_curve.png", "memberships.png", "policy.png"]
     except ImportError as err:
         print(f"(no plots: {err})")
+    files_s = time.perf_counter() - t3
+    rest = test_s + stats_s + files_s
     print(f"wrote {', '.join(written)} to {out}/")
+    print(f"time: training {wall:.1f} s; greedy test {test_s:.1f} s, statistics {stats_s:.1f} s, "
+          f"files and plots {files_s:.1f} s (together {rest:.1f} s, {100 * rest / wall:.0f}% "
+          f"of the training)")
+    _maybe_report(args, out)
     return 0
+
+
+def _maybe_report(args, out):
+    if getattr(args, "report", False):
+        from fqjax.report import write_report
+        t0 = time.perf_counter()
+        path = write_report(out)
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {time.perf_counter() - t0:.1f} s)")
 
 
 def _test_key(result, i, run):
@@ -250,6 +272,7 @@ def _sweep(args) -> int:
         print(Path(args.out, "summary.csv").read_text(), end="")
         print(f"wrote {path.name}, learners.csv, curves.csv, summary.csv, manifest.json "
               f"to {args.out}/ (fqjax plot {args.out} draws them)")
+        _maybe_report(args, args.out)
     return 0
 
 
@@ -275,6 +298,7 @@ def _seeds(args) -> int:
         except ImportError as err:
             print(f"(no plots: {err})")
     print(f"wrote {', '.join(written)} and the sweep tables to {args.out}/")
+    _maybe_report(args, args.out)
     return 0
 
 
@@ -358,12 +382,22 @@ def main(argv=None) -> int:
     pl = sub.add_parser("plot", help="draw a sweep folder: curves, heatmaps, distributions")
     pl.add_argument("dir", help="a folder written by fqjax sweep or fqjax seeds")
     pl.add_argument("--format", default="png", choices=["png", "pdf", "svg"])
+    rp = sub.add_parser("report", help="write DIR/report.html: one self-contained page of a "
+                        "train folder or a sweep / seed study, test runs animated")
+    rp.add_argument("dir", help="a folder written by fqjax train, sweep or seeds")
+    an = sub.add_parser("animate", help="a saved FCS's greedy test runs as an animated GIF")
+    an.add_argument("file", help="a portable FCS file, e.g. runs/train/fcs.json")
+    an.add_argument("--out", default="run.gif", help="output file (.gif, or .mp4 with ffmpeg)")
+    an.add_argument("--fps", type=int, default=12)
+    for q in (t, sw, s):
+        q.add_argument("--report", action="store_true", help="also write OUT/report.html")
     r = sub.add_parser("rules", help="print a saved FCS (fcs.json) as linguistic rules")
     r.add_argument("file", help="a portable FCS file, e.g. runs/paper/fcs.json")
     r.add_argument("--sort", choices=["rule", "fitness", "q", "dq", "fired"], default=None)
     r.add_argument("--format", choices=["text", "md", "csv", "fll"], default="text",
                    help="fll: the controller in the fuzzylite language")
     args = parser.parse_args(argv)
+    args.argv = argv
     if args.command in ("sweep", "seeds", "plot"):
         from fqjax.studies.results import ResultsError
         from fqjax.studies.sweeps import SweepError
@@ -372,6 +406,21 @@ def main(argv=None) -> int:
         except (SweepError, ResultsError) as err:
             print(f"fqjax: error: {err}", file=sys.stderr)
             return 2
+    if args.command in ("report", "animate"):
+        from fqjax.portable.deploy import FCSFileError
+        from fqjax.result_file import ResultFileError
+        try:
+            if args.command == "report":
+                from fqjax.report import write_report
+                path = write_report(args.dir)
+            else:
+                from fqjax.animate import animate
+                path = animate(args.file, args.out, fps=args.fps)
+        except (FCSFileError, ResultFileError, ValueError, OSError) as err:
+            print(f"fqjax: error: {err}", file=sys.stderr)
+            return 2
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+        return 0
     if args.command == "rules":
         from fqjax.portable.deploy import FCSFileError
         try:

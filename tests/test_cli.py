@@ -14,7 +14,7 @@ def test_train_writes_results_and_plots(tmp_path, capsys):
                  "--out", str(out), "--set", "nu=20"]) == 0
     text = capsys.readouterr().out
     assert "mean payoff [95% CI]" in text and "BOTH poses" in text
-    for name in ("blocks.csv", "trials.csv", "summary.json", "result.npz",
+    for name in ("blocks.csv", "trials.csv", "summary.json", "result.npz", "test.npz",
                  "learning_curve.png", "trajectories.png", "fcs.json", "rules_population.csv",
                  "memberships.png", "policy.png"):
         assert (out / name).stat().st_size > 0, name

@@ -1,0 +1,110 @@
+"""The fuzzy learners on gymnax's classic-control tasks (issue 13): does each
+selection mode learn, and how well?
+
+For every task and selection mode: ``--learners`` learners (seed 0) through the
+paper's protocol (30 blocks x 10 trials, random starts from gymnax's reset),
+``fqjax.default_config(env, selection=mode)`` (3 sets per input; partitions from
+the declared ranges, quantiles for unbounded inputs) and ``fqjax.default_params``
+(the defaults found on chase-ball: the point is what the method does, untuned),
+then the greedy test of each best FCS from 10 random starts. Writes per task and
+mode the block curves with 95% bootstrap bands, the final-block payoff, success
+from all 10 test starts (Wilson CI), environment steps per learner and live
+learner-steps/s (wall time of ``fqjax.train``, compile included), to
+OUT/gymnax_study.{json,md} and OUT/curves.png:
+
+    python sweeps/gymnax_study.py --out docs/gymnax
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import fqjax  # noqa: F401  (gives JAX one CPU device per core before it starts)
+
+TASKS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
+MODES = ("paper", "xcs", "egreedy", "optimistic")
+
+
+def run(task, mode, learners, seed=0):
+    from fqjax.studies import stats
+    env = fqjax.make_env(task)
+    config = fqjax.default_config(env, selection=mode)
+    t0 = time.perf_counter()                              # compile included
+    r = fqjax.train(seed, config, None, learners, env)
+    wall = time.perf_counter() - t0
+    pay, suc = fqjax.evaluate(r)
+    every = suc.all(axis=1)
+    curve = stats.bootstrap_mean_ci(r.block_mean("payoff"))
+    s_curve = stats.bootstrap_mean_ci(r.block_mean("success"))
+    rate, lo, hi = stats.wilson_ci(int(every.sum()), every.size)
+    steps = int(r.steps.sum())
+    return {"task": task, "mode": mode, "learners": learners, "rules": config.num_rules,
+            "train_s": wall, "live_steps_per_s": steps / wall,
+            "steps_per_learner": steps / learners,
+            "payoff_block1": float(curve[0][0]), "payoff_block30": float(curve[0][-1]),
+            "payoff_block30_ci95": [float(curve[1][-1]), float(curve[2][-1])],
+            "success_block30": float(s_curve[0][-1]),
+            "test_payoff": float(pay.mean()), "test_success_per_run": float(suc.mean()),
+            "test_all": rate, "test_all_ci95": [lo, hi],
+            "curve": [c.tolist() for c in curve], "success_curve": [c.tolist() for c in s_curve]}
+
+
+def table(rows):
+    lines = ["| task | mode | payoff, block 1 | payoff, block 30 [95% CI] | test: success per run | "
+             "best FCS succeeds from all 10 test starts [95% CI] | env steps per learner | "
+             "M learner-steps/s |", "|---|---|---:|---|---:|---|---:|---:|"]
+    for r in rows:
+        lo, hi = r["payoff_block30_ci95"]
+        tlo, thi = r["test_all_ci95"]
+        lines.append(f"| {r['task']} | {r['mode']} | {r['payoff_block1']:.3f} | "
+                     f"{r['payoff_block30']:.3f} [{lo:.3f}, {hi:.3f}] | "
+                     f"{r['test_success_per_run']:.3f} | {r['test_all']:.3f} [{tlo:.3f}, {thi:.3f}] | "
+                     f"{r['steps_per_learner']:,.0f} | {r['live_steps_per_s'] / 1e6:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(rows, path):
+    import numpy as np
+
+    from fqjax.plots import _pyplot, _save
+    plt = _pyplot()
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.6 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for r in (r for r in rows if r["task"] == task):
+            mean, lo, hi = (np.asarray(c) for c in r["curve"])
+            b = np.arange(1, len(mean) + 1)
+            line, = ax.plot(b, mean, lw=1.5, label=f"{r['mode']} (test {100 * r['test_all']:.0f}%)")
+            ax.fill_between(b, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        ax.set(title=task, xlabel="block (10 trials)", ylabel="normalised payoff", ylim=(0, 1))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    _save(fig, path)
+    plt.close(fig)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tasks", nargs="+", default=list(TASKS))
+    ap.add_argument("--modes", nargs="+", default=list(MODES))
+    ap.add_argument("--learners", type=int, default=1000)
+    ap.add_argument("--out", default="runs/gymnax")
+    args = ap.parse_args()
+    from fqjax import io
+    out = Path(args.out)
+    rows = []
+    for task in args.tasks:
+        for mode in args.modes:
+            rows.append(run(task, mode, args.learners))
+            r = rows[-1]
+            print(f"{task} {mode}: payoff {r['payoff_block1']:.3f} -> {r['payoff_block30']:.3f}, "
+                  f"test all {r['test_all']:.3f}, {r['steps_per_learner']:,.0f} steps/learner, "
+                  f"{r['train_s']:.0f} s", flush=True)
+            io.write_json(out / "gymnax_study.json", rows)
+            io.write_text(out / "gymnax_study.md", table(rows))
+    figure(rows, out / "curves.png")
+
+
+if __name__ == "__main__":
+    main()
