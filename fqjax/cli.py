@@ -91,9 +91,14 @@ def _train(args) -> int:
     test_s = time.perf_counter() - t1
 
     t2 = time.perf_counter()
-    block_pay = stats.bootstrap_mean_ci(result.block_mean("payoff"))
-    block_suc = stats.bootstrap_mean_ci(result.block_mean("success"))
-    trial_pay = stats.bootstrap_mean_ci(result.payoff)
+    # One bootstrap for every column (the same resamples; one matrix product).
+    nb = config.blocks
+    cols = np.concatenate([result.block_mean("payoff"), result.block_mean("success"),
+                           result.payoff], axis=1)
+    ci = stats.bootstrap_mean_ci(cols)
+    block_pay = tuple(c[:nb] for c in ci)
+    block_suc = tuple(c[nb:2 * nb] for c in ci)
+    trial_pay = tuple(c[2 * nb:] for c in ci)
     both = test_suc.all(axis=1)
     both_ci = stats.wilson_ci(both.sum(), both.size)
     start_ci = [stats.wilson_ci(test_suc[:, i].sum(), both.size)

@@ -55,7 +55,7 @@ def save_result(path, result) -> None:
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
     with io.atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
+            np.savez(f, **arrays)      # uncompressed: 10,000 learners write in a blink
 
 
 def load_result(path, env=None):

@@ -28,25 +28,44 @@ STRUCTURE = {"credit": ("all", "action_set"), "target": ("sarsa", "q"),
              "explore": ("linear", "cosine"), "best": ("payoff", "retest")}
 
 
-def variants():
+def variants(selection="egreedy"):
+    """The structures searched: all 16 for the strength-based search on chase-ball;
+    for another selection (or ``--default-structure``), the selection's own."""
+    if selection != "egreedy":
+        return [{}]
     return [dict(zip(STRUCTURE, combo)) for combo in itertools.product(*STRUCTURE.values())]
 
 
-def sample(rng, n):
+def sample(rng, n, selection="egreedy", q_scale=1.0):
+    """Random learner hyperparameters: strength-based ones (optimistic q_init up to
+    ``q_scale``: chase-ball's q are payoff-sized, a gymnax task's return-sized), or
+    the accuracy-based modes' own knobs."""
     import numpy as np
     lu = lambda lo, hi: np.exp(rng.uniform(np.log(lo), np.log(hi), n)).astype(np.float32)  # noqa
-    return {"alpha": lu(0.02, 1.0), "gamma": rng.uniform(0.5, 0.99, n).astype(np.float32),
-            "lambda_": rng.uniform(0.0, 0.95, n).astype(np.float32),
-            "epsilon": lu(0.02, 0.8), "q_init": rng.uniform(0.0, 1.0, n).astype(np.float32),
-            "explore_final": rng.uniform(0.0, 0.3, n).astype(np.float32)}
+    u = lambda lo, hi: rng.uniform(lo, hi, n).astype(np.float32)  # noqa
+    common = {"alpha": lu(0.02, 1.0), "gamma": u(0.5, 0.99), "lambda_": u(0.0, 0.95)}
+    if selection in ("egreedy", "optimistic"):
+        return {**common, "epsilon": lu(0.02, 0.8), "q_init": u(0.0, q_scale),
+                "explore_final": u(0.0, 0.3)}
+    return {**common, "nu": lu(1, 1e4), "dq0": lu(1e-6, 1e-2), "chi": lu(0.01, 1.0),
+            "p_mut": lu(0.005, 0.3), "f_init": u(0.0, 1.0)}
+
+
+ENV = None          # set by --env
+SELECTION = "egreedy"
+Q_MAX = None        # set by --q-max (return-sized q for gymnax tasks)
 
 
 def run(variant, hp, seeds, seed0):
     import numpy as np
-    config = fqjax.Config(selection="egreedy", **variant)
+    env = fqjax.make_env(ENV or "chase_ball")
+    config = fqjax.default_config(env, selection=SELECTION, **variant)
     n = len(next(iter(hp.values())))
-    p = fqjax.default_params(config).replace(**{k: np.repeat(v, seeds) for k, v in hp.items()})
-    r = fqjax.train(seed0, config, p, n * seeds)
+    p = fqjax.default_params(config, env).replace(**{k: np.repeat(v, seeds)
+                                                     for k, v in hp.items()})
+    if Q_MAX is not None:
+        p = p.replace(q_max=Q_MAX)
+    r = fqjax.train(seed0, config, p, n * seeds, env)
     _, suc = fqjax.evaluate(r)
     both = suc.all(axis=1).reshape(n, seeds).mean(axis=1)
     last = r.block_mean("payoff")[:, -1].reshape(n, seeds).mean(axis=1)
@@ -63,18 +82,26 @@ def main():
     ap.add_argument("--final-seeds", type=int, default=1024)
     ap.add_argument("--final-only", action="store_true", help="rerun only the last stage")
     ap.add_argument("--out", default="runs/best")
+    ap.add_argument("--env", default=None, help="another task (e.g. CartPole-v1)")
+    ap.add_argument("--selection", default="egreedy",
+                    choices=["egreedy", "optimistic", "paper", "xcs"])
+    ap.add_argument("--q-scale", type=float, default=1.0, help="q_init samples in [0, Q]")
+    ap.add_argument("--q-max", type=float, default=None, help="the q guard (default 100)")
+    ap.add_argument("--name", default="best_search", help="output file name")
     args = ap.parse_args()
+    global ENV, SELECTION, Q_MAX
+    ENV, SELECTION, Q_MAX = args.env, args.selection, args.q_max
     import json
 
     import numpy as np
 
     from fqjax import io
     rng = np.random.default_rng(0)
-    out = Path(args.out) / "best_search.json"
+    out = Path(args.out) / f"{args.name}.json"
     results = json.loads(out.read_text())["variants"] if args.final_only else []
     t0 = time.time()
-    for variant in ([] if args.final_only else variants()):
-        hp = sample(rng, args.samples)
+    for variant in ([] if args.final_only else variants(args.selection)):
+        hp = sample(rng, args.samples, args.selection, args.q_scale)
         both, last = run(variant, hp, args.seeds, seed0=0)
         top = np.argsort(-(both + 0.1 * last))[:args.top]
         c_both, c_last = run(variant, {k: v[top] for k, v in hp.items()}, args.confirm, seed0=1)

@@ -71,6 +71,8 @@ def test_random_bad_sweep_entries_give_sweep_errors(table, key, value):
     elif table == "[config]":
         got = getattr(config, key)
         assert got == (tuple(tuple(r) for r in value) if key == "centers" else value)
+    elif table == "[params]" and key.startswith("env."):
+        assert np.asarray(getattr(params.env, key[4:])).item() == value
     elif table == "[params]":
         assert np.float32(getattr(params, key)) == np.float32(value)
     elif table == "[params.env]":
