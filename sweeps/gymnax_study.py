@@ -26,12 +26,24 @@ TASKS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
 MODES = ("paper", "xcs", "egreedy", "optimistic")
 
 
-def run(task, mode, learners, seed=0):
+def tuned_params(folder, task, mode):
+    """The best configuration of ``sweeps/best_search.py --env TASK --selection MODE``
+    (its last stage, on 256 seeds), with the q guard the search used; None if absent."""
+    import json
+    path = Path(folder) / f"search_{task}_{mode}.json"
+    if not path.exists():
+        return None
+    best = json.loads(path.read_text())["final"][0]
+    return {**best["params"], "q_max": 1000.0}
+
+
+def run(task, mode, learners, seed=0, params_kw=None):
     from fqjax.studies import stats
     env = fqjax.make_env(task)
     config = fqjax.default_config(env, selection=mode)
+    params = fqjax.default_params(config, env).replace(**(params_kw or {}))
     t0 = time.perf_counter()                              # compile included
-    r = fqjax.train(seed, config, None, learners, env)
+    r = fqjax.train(seed, config, params, learners, env)
     wall = time.perf_counter() - t0
     pay, suc = fqjax.evaluate(r)
     every = suc.all(axis=1)
@@ -39,7 +51,8 @@ def run(task, mode, learners, seed=0):
     s_curve = stats.bootstrap_mean_ci(r.block_mean("success"))
     rate, lo, hi = stats.wilson_ci(int(every.sum()), every.size)
     steps = int(r.steps.sum())
-    return {"task": task, "mode": mode, "learners": learners, "rules": config.num_rules,
+    return {"task": task, "mode": mode + (" (tuned)" if params_kw else ""),
+            "params": params_kw, "learners": learners, "rules": config.num_rules,
             "train_s": wall, "live_steps_per_s": steps / wall,
             "steps_per_learner": steps / learners,
             "payoff_block1": float(curve[0][0]), "payoff_block30": float(curve[0][-1]),
@@ -90,13 +103,19 @@ def main():
     ap.add_argument("--modes", nargs="+", default=list(MODES))
     ap.add_argument("--learners", type=int, default=1000)
     ap.add_argument("--out", default="runs/gymnax")
+    ap.add_argument("--tuned", default=None, metavar="DIR",
+                    help="use each mode's best params from DIR/search_TASK_MODE.json "
+                         "(sweeps/best_search.py --env TASK --selection MODE), skip the rest")
     args = ap.parse_args()
     from fqjax import io
     out = Path(args.out)
     rows = []
     for task in args.tasks:
         for mode in args.modes:
-            rows.append(run(task, mode, args.learners))
+            params_kw = tuned_params(args.tuned, task, mode) if args.tuned else None
+            if args.tuned and params_kw is None:
+                continue
+            rows.append(run(task, mode, args.learners, params_kw=params_kw))
             r = rows[-1]
             print(f"{task} {mode}: payoff {r['payoff_block1']:.3f} -> {r['payoff_block30']:.3f}, "
                   f"test all {r['test_all']:.3f}, {r['steps_per_learner']:,.0f} steps/learner, "
