@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fqjax import reference
-from fqjax.config import Config, default_params
+from fqjax.config import default_params
 from fqjax.env import make_env
 from fqjax.partitions import default_config
 from fqjax.trainer import broadcast_params, prepare

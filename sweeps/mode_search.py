@@ -52,7 +52,6 @@ def sample(rng, n, epsilon=False):
 def run(variant, camera, hp, seeds, seed0=0, selection="paper"):
     import numpy as np
 
-    import fqjax
     config = fqjax.Config(selection=selection, **variant)
     n = len(next(iter(hp.values())))
     rep = {k: np.repeat(v, seeds) for k, v in hp.items()}

@@ -34,7 +34,6 @@ BUDGETS = (3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)
 
 
 def fuzzy_row(selection, budget, learners, seed=0):
-    import numpy as np
     blocks = max(1, budget // 1000)
     config = fqjax.Config(selection=selection, blocks=blocks)
     t0 = time.perf_counter()

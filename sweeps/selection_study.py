@@ -23,7 +23,6 @@ def main():
     args = ap.parse_args()
     import numpy as np
 
-    import fqjax
     from fqjax import io
     from fqjax.studies import stats
 

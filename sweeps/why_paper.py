@@ -80,7 +80,6 @@ def rank_corr(a, b):
 def analyse(result, selection, params):
     import numpy as np
 
-    import fqjax
     s = result.state
     q, f = np.asarray(s.q, np.float64), np.asarray(s.fitness, np.float64)
     active = np.asarray(s.fired) > 0                              # [N, rules]
@@ -130,7 +129,6 @@ def main():
     args = ap.parse_args()
     import numpy as np
 
-    import fqjax
     from fqjax_envs.chase_ball import COMMANDS
     from fqjax import io, plots
 
