@@ -24,7 +24,7 @@ def fcs_runs(path, runs: int | None = None):
     from fqjax import keys
     from fqjax.config import Config, Params
     from fqjax.env import resolve
-    from fqjax.greedy import test_run
+    from fqjax.greedy import jit_test_run
     from fqjax.portable import deploy
     fcs = deploy.load(path)
     env = resolve(dict(fcs.env.get("spec", {"name": "chase_ball"})))
@@ -41,9 +41,9 @@ def fcs_runs(path, runs: int | None = None):
     key = jnp.asarray(np.asarray(fcs.meta.get("key", [0, 0]), np.uint32))
     lkey = jax.random.fold_in(key, int(fcs.meta.get("learner_id", 0)))
     n = env.num_test_starts if runs is None else runs
-    play = jax.jit(test_run, static_argnums=(2, 4, 5))
-    rolls = [jax.device_get(play(keys.test_key(lkey, j), jnp.asarray(fcs.winners), j % env.num_test_starts,
-                                 params, config, env)) for j in range(n)]
+    rolls = [jax.device_get(jit_test_run(keys.test_key(lkey, j), jnp.asarray(fcs.winners),
+                                         jnp.int32(j % env.num_test_starts), params, config,
+                                         env)) for j in range(n)]
     return fcs, env, params, rolls
 
 

@@ -46,7 +46,7 @@ def _train(args) -> int:
     from fqjax import io
     from fqjax.config import default_params
     from fqjax.env import make_env, spec
-    from fqjax.greedy import test_run
+    from fqjax.greedy import jit_test_run
     from fqjax.partitions import default_config
     from fqjax.studies import stats
     from fqjax.trainer import evaluate, train
@@ -82,11 +82,19 @@ def _train(args) -> int:
             print(f"block {block + 1}/{config.blocks}: {msg}", file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
+    # The greedy test's program and the figures' rollout compile in a background
+    # thread while the learners train (they would otherwise follow the run).
+    from fqjax.trainer import broadcast_params, warm_evaluate
+    warm = [warm_evaluate((config, env, args.learners, broadcast_params(params, args.learners,
+                                                                        env)))]
+    warm.append(_warm_rollout(config, env, params))
     result = train(args.seed, config, params, args.learners, env=env, callback=progress)
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
     t1 = time.perf_counter()
+    for thread in warm:
+        thread.join()
     test_pay, test_suc = evaluate(result)
     test_s = time.perf_counter() - t1
 
@@ -175,9 +183,9 @@ def _train(args) -> int:
         i = rep
         p_i = jax.tree.map(lambda x: np.asarray(x)[i], result.params)
         n_show = min(env.num_test_starts, 3)
-        rolls = [jax.device_get(jax.jit(test_run, static_argnums=(2, 4, 5))(
-            _test_key(result, i, j), result.best_fcs[i], j, p_i, config, env))
-            for j in range(n_show)]
+        rolls = [jax.device_get(jit_test_run(_test_key(result, i, j), result.best_fcs[i],
+                                             np.int32(j), p_i, config, env))
+                 for j in range(n_show)]
         labels = [_start_label(env, j) for j in range(n_show)]
         if hasattr(env, "test_poses"):
             plots.trajectories(out / "trajectories.png", rolls, p_i.env, labels,
@@ -211,6 +219,30 @@ def _maybe_report(args, out):
         t0 = time.perf_counter()
         path = write_report(out)
         print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {time.perf_counter() - t0:.1f} s)")
+
+
+def _warm_rollout(config, env, params):
+    """Compiles the figures' test-run program (and imports matplotlib) in a thread."""
+    import threading
+
+    import jax
+    import jax.numpy as jnp
+
+    def work():
+        from fqjax.greedy import jit_test_run
+        one = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(
+            x).dtype if np.asarray(x).dtype == bool else (np.int32 if np.issubdtype(
+                np.asarray(x).dtype, np.integer) else np.float32)), params)
+        jit_test_run.lower(jax.ShapeDtypeStruct((2,), jnp.uint32),
+                           jax.ShapeDtypeStruct((config.num_rules,), jnp.int32),
+                           jax.ShapeDtypeStruct((), jnp.int32), one, config, env).compile()
+        try:
+            import matplotlib.pyplot  # noqa: F401  (its import takes a second)
+        except ImportError:
+            pass
+    thread = threading.Thread(target=work, daemon=True, name="fqjax-warm-rollout")
+    thread.start()
+    return thread
 
 
 def _test_key(result, i, run):

@@ -74,6 +74,12 @@ def test_run(key, winners, index, params: Params, config: Config, env) -> Rollou
     return play(key, winners, start, params, config, env)
 
 
+#: ``test_run`` compiled once per (config, env) for every run index (the index is
+#: traced), shared by ``rollout``, the command line's figures and the report.
+jit_test_run = jax.jit(test_run, static_argnums=(4, 5))
+jit_play = jax.jit(play, static_argnums=(4, 5))
+
+
 def rollout(env, fcs=None, start=None, *, key=None, params: Params | None = None,
             config: Config | None = None, index: int = 0) -> Rollout:
     """Greedy test of one FCS, noise on: the steps, states and commands of one run.
@@ -114,7 +120,7 @@ def rollout(env, fcs=None, start=None, *, key=None, params: Params | None = None
     if fcs.shape != (config.num_rules,):
         raise ValueError(f"fcs must have shape ({config.num_rules},), got {fcs.shape}")
     if start is None:
-        return jax.jit(test_run, static_argnums=(2, 4, 5))(key, fcs, index, params, config, env)
+        return jit_test_run(key, fcs, jnp.int32(index), params, config, env)
     start = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32)
                          if not hasattr(x, "dtype") else jnp.asarray(x), start)
-    return jax.jit(play, static_argnums=(4, 5))(key, fcs, start, params, config, env)
+    return jit_play(key, fcs, start, params, config, env)

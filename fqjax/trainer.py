@@ -540,6 +540,36 @@ def _evaluate(root, ids, winners, params_b, config: Config, env, devices, chunk_
     return np.concatenate(pays), np.concatenate(sucs)
 
 
+def warm_evaluate(result_like, *, devices=None, chunk_size=None, runs=None):
+    """Traces and compiles the greedy-test program of ``fqjax.evaluate`` for these
+    learners in a background thread, so that the test after training finds it ready
+    (the command line starts it before training: the compile overlaps the run).
+    ``result_like``: (config, env, num_learners, params broadcast to [N]). Returns the
+    thread."""
+    import threading
+    config, env, n, params_b = result_like
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    chunk_size = chunk_size or CHUNK_PER_DEVICE * len(devices)
+    runs = env.num_test_starts if runs is None else runs
+
+    def work():
+        from jax.sharding import NamedSharding, PartitionSpec
+        program = _test_program(config.replace(blocks=1, best="payoff"), env, devices, False,
+                                runs, 0)
+        sharding = NamedSharding(_mesh(devices), PartitionSpec("learners"))
+        _, per = _chunks(n, chunk_size)
+        m = _padding(per, devices, per) + per
+        spec = lambda shape, dtype: jax.ShapeDtypeStruct(shape, dtype, sharding=sharding)  # noqa
+        args = (spec((m, 2), jnp.uint32), spec((m, 1, config.num_rules), jnp.int32),
+                jax.tree.map(lambda x: spec((m,) + np.shape(x)[1:], np.asarray(x).dtype),
+                             jax.device_get(params_b)))
+        program.lower(*args).compile()
+
+    thread = threading.Thread(target=work, daemon=True, name="fqjax-warm-evaluate")
+    thread.start()
+    return thread
+
+
 def evaluate(result: Result, fcs=None, env=None, *, runs: int | None = None,
              first_run: int = 0, devices=None, chunk_size=None):
     """Greedy test of each learner's FCS (default: ``best_fcs``) from every test start

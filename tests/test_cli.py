@@ -39,3 +39,14 @@ def test_console_script_help():
     r = subprocess.run([sys.executable, "-m", "fqjax.cli", "train", "--help"],
                        capture_output=True, text=True, check=True)
     assert "--learners" in r.stdout
+
+
+def test_metadata_requires_python_311():
+    """jax 0.9 and brax 0.14 need Python >= 3.11 (and the code uses tomllib): the
+    package metadata says so, so pip on 3.10 refuses with its version message."""
+    import tomllib
+    from pathlib import Path
+    meta = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert meta["project"]["requires-python"] == ">=3.11"
+    assert "fqjax_envs" in meta["tool"]["setuptools"]["packages"]
+    assert meta["tool"]["setuptools"]["package-dir"] == {"fqjax_envs": "envs"}
