@@ -40,7 +40,7 @@ def trainer_row(n, config, params, env, repeats, devices=None):
     """One block for ``n`` learners: compile time, throughput and memory."""
     pb = broadcast_params(params, n, env)
     ids = np.arange(n, dtype=np.int32)
-    keys, state, run_params, (init_all, block_all, _) = prepare(
+    keys, state, run_params, (init_all, block_all) = prepare(
         jax.random.PRNGKey(0), config, pb, ids, env, devices)
     t0 = time.perf_counter()
     compiled = block_all.lower(keys, state, jnp.int32(0), run_params).compile()
