@@ -194,9 +194,9 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, start,
     ``ga_uniforms(t)`` gives the GA uniforms of step t (used with
     ``ga_period="step"``). The GA (or egreedy's choice) picks the winners at the
     start (``ga_period="trial"``), or before every step (``"step"``). Traces start
-    at 0. The trial runs ``env.max_steps`` steps (the time limit, a truncation);
-    once the environment is terminal the learner is frozen, so every learner in a
-    batch runs the same loop.
+    at 0. The trial runs up to ``env.max_steps`` steps (the time limit, a
+    truncation); once the environment is terminal the learner is frozen, so every
+    learner in a batch runs the same loop, which ends when all of them are done.
     """
     n_act = state.q.shape[1]
     per_step = config.ga_period == "step"
@@ -220,8 +220,8 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, start,
         # max over the non-winner actions, fixed during the trial (for target="q").
         qmax_other = jnp.max(jnp.where(onehot > 0, -jnp.inf, state.q), axis=1)
 
-    def body(carry: _Carry, t):
-        c = carry
+    def body(tc):
+        t, c = tc
         # Trial mode: the winners are fixed, so they stay out of the carry.
         w_t, onehot_t = (c.winners, c.onehot) if per_step else (winners, onehot)
         live = ~c.done
@@ -278,14 +278,20 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, start,
                      else jax.tree.map(keep, c.env_state, env_state),
                      fired=c.fired + active.astype(jnp.int32),
                      steps=c.steps + live.astype(jnp.int32), done=c.done | terminal)
-        return new, None
+        return t + 1, new
 
     carry = _Carry(tables=tables, winners=winners if per_step else None,
                    onehot=onehot if per_step else None, phi=phi0,
                    env_state=env_state, fired=jnp.zeros(state.fired.shape, jnp.int32),
                    steps=jnp.zeros(phi0.shape[1:], jnp.int32),
                    done=jnp.zeros(phi0.shape[1:], bool))
-    carry, _ = jax.lax.scan(body, carry, jnp.arange(env.max_steps))
+    # The loop stops at the time limit or as soon as every learner of the batch has
+    # finished (a step with no live learner changes nothing, so the result is the
+    # same bits as running all env.max_steps steps; on CartPole most early trials
+    # end within 20 of its 500 steps).
+    _, carry = jax.lax.while_loop(
+        lambda tc: (tc[0] < env.max_steps) & jnp.any(~tc[1].done), body,
+        (jnp.int32(0), carry))
     tb = carry.tables
     if per_step:
         q, dq, f = tb.q, tb.dq, tb.f
