@@ -243,7 +243,9 @@ function el(tag, attrs, parent, text) {
 function fmt(v, d) {
   if (v === null || v === undefined) return '';
   if (typeof v !== 'number') return String(v);
-  return Number.isInteger(v) ? String(v) : v.toFixed(d === undefined ? 3 : d);
+  if (Number.isInteger(v)) return String(v);
+  const s = v.toFixed(d === undefined ? 3 : d);
+  return /^-0\.0*$/.test(s) ? s.slice(1) : s;   // no "-0.0000" for a tiny negative
 }
 
 document.getElementById('title').textContent = D.title;
@@ -383,7 +385,8 @@ function show() {
   const fired = step < run.steps ? run.fired[step].map(([mm, phi]) => `  rule ${mm} (φ ${phi.toFixed(2)}): IF ${fcs.rules[mm].if} THEN ${fcs.rules[mm].then}`).join('\n') : '';
   document.getElementById('now').innerHTML = '';
   const now = document.getElementById('now');
-  now.textContent = `inputs  ${run.obs[step].map((v, i) => fcs.inputs[i] + ' ' + v.toFixed(3)).join(', ')}\ncommand ${cmd}\nrules that fired most:\n${fired}` +
+  now.textContent = `inputs  ${run.obs[step].map((v, i) => fcs.inputs[i] + ' ' + v.toFixed(3)).join(', ')}\ncommand ${cmd}` +
+    (step < run.steps ? `\nrules that fired most:\n${fired}` : '') +
     (step === run.steps ? `\npayoff ${run.payoff.toFixed(3)}` : '');
   now.className = step === run.steps ? (run.success ? 'ok' : 'bad') : '';
   document.body.dataset.step = step;
