@@ -225,7 +225,7 @@ section{background:#fff;border:1px solid #ddd;border-radius:6px;margin:12px 0;pa
 h2{font-size:16px;margin:4px 0 8px}h3{font-size:14px}.row{display:flex;gap:12px;align-items:center;margin:6px 0}
 .wrap{flex-wrap:wrap;align-items:flex-start}#side{min-width:320px;flex:1}
 table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ddd;padding:2px 6px;text-align:right}
-th{background:#eef;cursor:pointer}td.l,th.l{text-align:left}#now{font:12px monospace;white-space:pre;min-height:7em}
+th{background:#eef;cursor:pointer}td.l,th.l{text-align:left}#now{font:12px monospace;white-space:pre-wrap;overflow-wrap:anywhere;min-height:7em}
 .ok{color:#17803d}.bad{color:#b3261e}svg text{font:11px system-ui,sans-serif}button{padding:3px 12px}
 """
 
@@ -243,7 +243,7 @@ function el(tag, attrs, parent, text) {
 function fmt(v, d) {
   if (v === null || v === undefined) return '';
   if (typeof v !== 'number') return String(v);
-  if (Number.isInteger(v)) return String(v);
+  if (Number.isInteger(v) && d === undefined) return String(v);
   const s = v.toFixed(d === undefined ? 3 : d);
   return /^-0\.0*$/.test(s) ? s.slice(1) : s;   // no "-0.0000" for a tiny negative
 }
@@ -281,7 +281,8 @@ function curves() {
     el('polyline', {points: bl.map((b, i) => `${X(i + 1)},${Y(b.payoff)}`).join(' '), fill: 'none', stroke: col, 'stroke-width': 2}, svg);
     el('text', {x: L + 8, y: T + 14 + 14 * k, fill: col}, svg, c.label);
   });
-  for (let b = 5; b <= nb; b += 5) el('text', {x: X(b), y: H - B + 14, 'text-anchor': 'middle'}, svg, b);
+  const step = nb <= 10 ? 1 : nb <= 50 ? 5 : Math.ceil(nb / 10 / 5) * 5;
+  for (let b = step; b <= nb; b += step) el('text', {x: X(b), y: H - B + 14, 'text-anchor': 'middle'}, svg, b);
 }
 
 function summaryTable() {
@@ -293,6 +294,7 @@ function summaryTable() {
   sortable(document.getElementById('summary'), D.summary, cols, 'summary-table');
 }
 
+const COUNTS = new Set(['rule', 'fired', 'learners']);   // shown as integers, the rest to 4 places
 function sortable(host, rows, cols, id) {
   const table = document.createElement('table'); table.id = id;
   const head = table.insertRow();
@@ -309,7 +311,7 @@ function sortable(host, rows, cols, id) {
     body.innerHTML = '';
     r.forEach(row => {
       const tr = body.insertRow();
-      cols.forEach(([k, , cls]) => { const td = tr.insertCell(); td.textContent = fmt(row[k], 4); if (cls) td.className = cls; });
+      cols.forEach(([k, , cls]) => { const td = tr.insertCell(); td.textContent = fmt(row[k], COUNTS.has(k) ? undefined : 4); if (cls) td.className = cls; });
     });
   }
   draw(); host.innerHTML = ''; host.appendChild(table);
