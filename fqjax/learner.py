@@ -225,9 +225,12 @@ def trial(rand: TrialRandoms, ga_uniforms: Callable, state: LearnerState, start,
         # Trial mode: the winners are fixed, so they stay out of the carry.
         w_t, onehot_t = (c.winners, c.onehot) if per_step else (winners, onehot)
         live = ~c.done
-        # Once every learner of the batch has finished its trial, the remaining
-        # steps are skipped (each `cond` also bounds XLA's fusion: the step's
-        # geometry is computed once, not re-derived inside every consumer).
+        # The loop below ends once every learner of the batch is done, so here some
+        # learner is live (under a user's vmap the predicate is batched and the
+        # `cond`s become selects). The `cond`s stay for XLA's sake: they bound its
+        # fusion, so the step's geometry is computed once, not re-derived inside
+        # every consumer (without them a 4096-learner chase-ball block took 1.64
+        # instead of 0.40 s, the same bits).
         any_live = jnp.any(live)
         noise_t = step_noise(rand.k_noise, t, env)  # outside: it enters the cond as a buffer
 
