@@ -2,8 +2,8 @@
 
 ``train_fn = fqjax.make_train(config, env)`` gives ``train_fn(key, params) ->
 TrainOutput``, which a user can ``jax.jit`` and ``jax.vmap`` (over keys, params, or
-both) inside their own program: the trials are a ``lax.scan``, the steps a scan
-inside it, and nothing leaves JAX. ``key`` is the learner's key: learner i of
+both) inside their own program: the trials are a ``lax.scan``, the steps a
+``while_loop`` inside it, and nothing leaves JAX. ``key`` is the learner's key: learner i of
 ``fqjax.train(seed, ...)`` uses ``jax.random.fold_in(jax.random.PRNGKey(seed), i)``,
 and then gets the same trials (``tests/test_pure.py``). ``fqjax.train`` stays the
 fast path for big runs (learner-last batches, one program per device, chunks).

@@ -405,7 +405,9 @@ def train(key, config: Config | None = None, params: Params | None = None,
         ``config.blocks`` more blocks from its final state, with its key, learner
         ids, env and params (unless given), the trials numbered on from its last;
         returns the whole history. Bit for bit the same as one run of the total
-        length (an exploration schedule spans the total: its new trials follow it).
+        length with ``explore="constant"``. With an exploration schedule the first
+        run decayed over its own length; the new trials follow the schedule of the
+        total length, so such a continuation is not the same as one longer run.
     """
     if init is not None:
         env = init.env if env is None else env
@@ -469,8 +471,6 @@ def train(key, config: Config | None = None, params: Params | None = None,
         lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
                                     for x, (lo, hi) in zip(xs, bounds)]),
         *[jax.device_get(run[1]) for run in runs])
-    if config.blocks == done:
-        raise ValueError("init: continue with config.blocks >= 1 more blocks")
     last = outs[-1]
     if config.best == "retest":
         pay, _ = _evaluate(root, ids, last.winners, pb_host, config, env, devices, chunk_size,
