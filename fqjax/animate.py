@@ -15,7 +15,7 @@ import numpy as np
 
 
 def fcs_runs(path, runs: int | None = None):
-    """(FCS, env, [Rollout]) of a saved FCS: its greedy test runs, as evaluated."""
+    """(FCS, env, Params, [Rollout]) of a saved FCS: its greedy test runs, as evaluated."""
     import dataclasses
 
     import jax
@@ -37,7 +37,7 @@ def fcs_runs(path, runs: int | None = None):
     if numbers:
         env_params = env.params.replace(**{k: (np.asarray(v, np.float32) if not isinstance(v, bool)
                                                else v) for k, v in numbers.items()})
-    params = Params(**{k: v for k, v in fcs.params.items()}, env=env_params)
+    params = Params(**fcs.params, env=env_params)
     key = jnp.asarray(np.asarray(fcs.meta.get("key", [0, 0]), np.uint32))
     lkey = jax.random.fold_in(key, int(fcs.meta.get("learner_id", 0)))
     n = env.num_test_starts if runs is None else runs
@@ -53,7 +53,7 @@ def animate(path, out, runs: int | None = None, fps: int = 12) -> Path:
 
     from fqjax.plots import _pyplot
     plt = _pyplot()
-    fcs, env, params, rolls = fcs_runs(path, runs)
+    fcs, _, params, rolls = fcs_runs(path, runs)
     rolls = rolls[:3]
     n = max(int(r.steps) for r in rolls) + 1
     chase = hasattr(rolls[0].states, "pose")

@@ -119,6 +119,18 @@ def membership_functions(path, fcs, title: str = "fuzzy partitions"):
     plt.close(fig)
 
 
+def input_span(fcs, i):
+    """The range an input is drawn over in a policy map: chase-ball's distance 0-200
+    cm, any angle -90..90 deg, otherwise the outer centres widened by a quarter."""
+    if fcs.inputs[i] == "distance":
+        return 0.0, 200.0
+    if fcs.inputs[i].endswith("angle"):
+        return -np.pi / 2, np.pi / 2
+    c = np.asarray(fcs.centers[i], np.float64)
+    pad = 0.25 * (c[-1] - c[0])
+    return c[0] - pad, c[-1] + pad
+
+
 def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
     """The FCS's command over the plane of its first two inputs, for ``panels``
     values of the third (its outer and middle centres; the rest at their middle
@@ -132,14 +144,7 @@ def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
     c = [np.asarray(x, np.float64) for x in fcs.centers]
     mid = [x[len(x) // 2] for x in c]
     angle = [name.endswith("angle") for name in fcs.inputs]
-
-    def span(i):
-        if fcs.inputs[i] == "distance":
-            return 0.0, 200.0
-        if angle[i]:
-            return -np.pi / 2, np.pi / 2
-        pad = 0.25 * (c[i][-1] - c[i][0])
-        return c[i][0] - pad, c[i][-1] + pad
+    span = lambda i: input_span(fcs, i)  # noqa: E731
 
     if len(c) == 1:
         xs = np.linspace(*span(0), 400)

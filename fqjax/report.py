@@ -83,13 +83,8 @@ def _policy_grid(fcs, ctrl, nx=48, ny=36):
     centre; chase-ball: distance 0-200 cm x ball angle -90..90 deg)."""
     c = [np.asarray(x, np.float64) for x in fcs.centers]
 
-    def span(k):
-        if fcs.inputs[k] == "distance":
-            return 0.0, 200.0
-        if fcs.inputs[k].endswith("angle"):
-            return -math.pi / 2, math.pi / 2
-        pad = 0.25 * (c[k][-1] - c[k][0])
-        return c[k][0] - pad, c[k][-1] + pad
+    from fqjax.plots import input_span
+    span = lambda k: input_span(fcs, k)  # noqa: E731
     if len(c) < 2:
         xs = np.linspace(*span(0), nx)
         return {"x": fcs.inputs[0], "y": "", "xr": list(span(0)), "yr": [0, 1],

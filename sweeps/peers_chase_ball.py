@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
 import fqjax  # noqa: F401  (gives JAX one CPU device per core before it starts)
+from fqjax.studies import stats
 
 MODES = ("paper", "xcs", "egreedy", "optimistic")
 BUDGETS = (3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)
@@ -44,14 +44,8 @@ def fuzzy_row(selection, budget, learners, seed=0):
     k, n = int(both.sum()), both.size
     return {"method": selection, "budget": budget, "blocks": blocks, "learners": n,
             "steps_per_learner": float(r.steps.sum(axis=1).mean()), "train_s": wall,
-            "success_both": k / n, "ci95": list(_wilson(k, n)),
+            "success_both": k / n, "ci95": list(stats.wilson_ci(k, n)[1:]),
             "final_block_payoff": float(r.block_mean("payoff")[:, -1].mean())}
-
-
-def _wilson(k, n, z=1.959963984540054):
-    centre = (k + z * z / 2) / (n + z * z)
-    half = z * math.sqrt(k * (n - k) / n + z * z / 4) / (n + z * z)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def ppo_policy(steps, seed):
