@@ -88,6 +88,11 @@ def _bad(tmp_path, trained, mutate):
      r"of float32: \[1e\+300\]"),
     (lambda d: d["partitions"].update(membership="bell"), "membership 'bell' is unknown"),
     (lambda d: d["partitions"]["centers"][0].reverse(), "strictly ascending"),
+    (lambda d: d["partitions"]["centers"][0].__setitem__(-1, 1e300),
+     r"centers\[0\] has values outside the range of float32: \[1e\+300\]"),
+    (lambda d: d["partitions"]["centers"][0].__setitem__(1, d["partitions"]["centers"][0][0]
+                                                         + 1e-12),
+     "strictly ascending in float32"),
 ])
 def test_bad_files_are_rejected(tmp_path, trained, mutate, match):
     with pytest.raises(deploy.FCSFileError, match=match):

@@ -187,6 +187,14 @@ def from_dict(d) -> FCS:
             f"FCS file: partitions.centers[{i}] must be >= 2 finite numbers, got {c!r}")
         _require(all(b > a for a, b in zip(c, c[1:])),
                  f"FCS file: partitions.centers[{i}] must be strictly ascending, got {c}")
+        # The inference runs in float32: the centres must fit it and stay apart in it.
+        big = [v for v in c if abs(v) > float(np.finfo(F32).max)]
+        _require(not big, f"FCS file: partitions.centers[{i}] has values outside the range "
+                 f"of float32: {big[:3]}")
+        c32 = np.asarray(c, F32)
+        _require(bool(np.all(c32[1:] > c32[:-1])),
+                 f"FCS file: partitions.centers[{i}] must be strictly ascending in float32, "
+                 f"got {c}")
         centers.append([float(v) for v in c])
     membership = parts.get("membership")
     _require(membership in ("triangle", "trapezoid", "gaussian"),
