@@ -14,6 +14,7 @@ import fqjax
 from fqjax.core import fcs
 from fqjax.portable import deploy, rules
 from fqjax.core.fuzzy import firing_strengths
+from _optional import require
 
 CONFIGS = [{}, {"membership": "trapezoid", "tnorm": "min"}, {"membership": "gaussian"},
            {"inference": "max"},
@@ -155,7 +156,7 @@ def test_population_summary(trained):
 def test_fll_export_runs_in_pyfuzzylite_with_the_same_commands(tmp_path, kw):
     """pyfuzzylite, on the exported FLL, gives our command (argmax of its six
     outputs) for every one of 10,000 random observations."""
-    fl = pytest.importorskip("fuzzylite")
+    fl = require("fuzzylite")
     config = fqjax.Config(blocks=1, trials_per_block=2, **kw)
     r = fqjax.train(3, config, num_learners=1)
     path = tmp_path / "fcs.json"

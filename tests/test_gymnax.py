@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import fqjax
+from _optional import require
 
-pytest.importorskip("gymnax")
+require("gymnax")
 
 TASKS = {"CartPole-v1": (4, 2, 500), "MountainCar-v0": (2, 3, 200), "Acrobot-v1": (6, 3, 500)}
 

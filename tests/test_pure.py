@@ -6,32 +6,68 @@ import numpy as np
 import pytest
 
 import fqjax
+from _optional import require
 
 CFG = fqjax.Config(blocks=3, trials_per_block=4)
+
+
+def ulps(a, b):
+    """Max distance in float32 units in the last place between ``a`` and ``b``."""
+    def line(x):
+        i = np.asarray(x, np.float32).view(np.int32).astype(np.int64)
+        return np.where(i < 0, -(i & 0x7FFFFFFF), i)   # bits ordered like the floats
+    return int(np.abs(line(a) - line(b)).max())
 
 
 @pytest.mark.parametrize("extra", [{}, {"selection": "optimistic"}, {"best": "retest",
                                                                       "selection": "egreedy"}])
 def test_make_train_under_users_jit_vmap_matches_train(extra):
+    """Every output of ``jit(vmap(make_train))`` against ``fqjax.train``'s Result: the
+    trials (payoff, success, steps), the best FCS and its payoff (incl. the re-test's
+    mean), the final winners and fire counts bit for bit; q, Delta q and fitness to
+    their last bits (below). Paper mode's data has a last-block payoff tie between
+    different FCSs, so the tie rule (to the latest) is exercised.
+
+    Catches: make_train's best pick ties going to the earliest (``jnp.argmax(score)``);
+    its state's fire counts dropped; its best_payoff taken from the last trial."""
     config = CFG.replace(**extra)
     params = fqjax.default_params(config)
     n = 6
     alphas = np.linspace(0.05, 0.5, n).astype(np.float32)
-    ref = fqjax.train(0, config, params.replace(alpha=alphas), n)
+    last_fcs = []
+    ref = fqjax.train(0, config, params.replace(alpha=alphas), n,
+                      callback=lambda b, o: last_fcs.append(o.winners))
     train_fn = fqjax.make_train(config)
     lkeys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(jax.random.key(0), jnp.arange(n))
     batch = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,)), params.replace(
         alpha=alphas, env=params.env))
-    out = jax.jit(jax.vmap(train_fn))(lkeys, batch)
-    np.testing.assert_array_equal(np.asarray(out.steps), ref.steps)
-    np.testing.assert_array_equal(np.asarray(out.success), ref.success)
-    np.testing.assert_array_equal(np.asarray(out.payoff), ref.payoff)
-    np.testing.assert_array_equal(np.asarray(out.best_fcs), ref.best_fcs)
-    np.testing.assert_allclose(np.asarray(out.state.q), ref.state.q, rtol=1e-5, atol=1e-6)
+    out = jax.device_get(jax.jit(jax.vmap(train_fn))(lkeys, batch))
+    exact = {"payoff": (out.payoff, ref.payoff), "success": (out.success, ref.success),
+             "steps": (out.steps, ref.steps), "best_fcs": (out.best_fcs, ref.best_fcs),
+             "best_payoff": (out.best_payoff, ref.best_payoff),
+             "state.winners": (out.state.winners, ref.state.winners),
+             "state.fired": (out.state.fired, ref.state.fired)}
+    for name, (a, b) in exact.items():
+        assert np.asarray(a).dtype == np.asarray(b).dtype, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    # The float tables are not bit-identical: the two compiled programs round some
+    # sums differently in the last place (XLA fuses/vectorises them differently; even
+    # jit(train_fn) of one learner and jit(vmap(train_fn)) differ so for some
+    # learners). Measured (this test's data, XLA:CPU): q <= 6 ulp (rel 5e-7), fitness
+    # <= 1 ulp; Delta q up to 2e3 ulp but <= 3.5e-8 absolute (it is a difference of
+    # nearly equal numbers, Eq. 5, so a q-ulp shows up as a large relative error).
+    # Every decision above (steps, successes, FCSs, winners) is still equal.
+    assert ulps(out.state.q, ref.state.q) <= 16
+    assert ulps(out.state.fitness, ref.state.fitness) <= 4
+    np.testing.assert_allclose(out.state.dq, ref.state.dq, rtol=0, atol=2e-7)
+    if not extra:   # the tie rule is exercised: a tie of the best between different FCSs
+        last = ref.payoff[:, -config.trials_per_block:]
+        tied = [np.flatnonzero(row == row.max()) for row in last]
+        assert any(len({tuple(last_fcs[-1][i, j]) for j in tied[i]}) > 1 for i in range(n))
 
 
 def test_make_train_runs_a_gymnax_task():
-    pytest.importorskip("gymnax")
+    require("gymnax")
     env = fqjax.make_env("CartPole-v1", max_steps=30)
     config = fqjax.default_config(env, blocks=1, trials_per_block=2, selection="egreedy")
     out = jax.jit(fqjax.make_train(config, env))(jax.random.PRNGKey(3), fqjax.Params())

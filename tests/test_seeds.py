@@ -4,6 +4,7 @@ import pytest
 
 from fqjax.studies import seeds, stats
 from fqjax.studies import sweeps as sw
+from _optional import require
 
 
 def test_probability_of_improvement_matches_all_pairs():
@@ -55,7 +56,7 @@ def test_study_file_and_errors():
 
 
 def test_seed_study_report_and_plots(tmp_path):
-    pytest.importorskip("matplotlib")
+    require("matplotlib")
     from fqjax.studies.plots import plot
     spec = seeds.study(12, chunk=8, set={"blocks": 2, "trials_per_block": 2},
                        vs={"selection": "egreedy"})

@@ -8,6 +8,7 @@ import pytest
 
 import fqjax
 from fqjax.core import ga
+from _optional import require
 
 
 def _script(name):
@@ -42,7 +43,7 @@ def test_wheel_probabilities_match_the_ga():
 
 
 def test_rank_correlation_is_spearman():
-    stats = pytest.importorskip("scipy.stats")
+    stats = require("scipy.stats")
     why = _script("why_paper")
     rng = np.random.default_rng(0)
     a = rng.integers(0, 4, (50, 6)).astype(float)   # ties included

@@ -12,6 +12,7 @@ import pytest
 
 from fqjax.studies import results
 from fqjax.studies import sweeps as sw
+from _optional import require
 
 TINY = """
 [sweep]
@@ -142,7 +143,7 @@ gamma = {low = 0.5, high = 0.99}
 
 
 def test_parquet_tables_match_the_csv(tmp_path):
-    pytest.importorskip("pyarrow")
+    require("pyarrow")
     spec = sw.parse(TINY.replace("seeds = 6", "seeds = 3"))
     sw.run(spec, tmp_path)
     for name in ("results", "learners"):
@@ -155,7 +156,7 @@ def test_parquet_tables_match_the_csv(tmp_path):
         key = "payoff" if name == "results" else "final_payoff"
         np.testing.assert_allclose(pq[key], csv[key], rtol=1e-6)
         np.testing.assert_array_equal(pq["nu"].astype(float), csv["nu"])
-    pytest.importorskip("matplotlib")
+    require("matplotlib")
     from fqjax.studies.plots import plot
     names = {p.name for p in plot(tmp_path)}          # TINY has a 2-D grid
     assert names == {"curves.png", "heatmap_selection_env.camera.png",
