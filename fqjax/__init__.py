@@ -59,6 +59,11 @@ _EXPORTS = {
     "bootstrap_mean_ci": "fqjax.studies.stats",
     "wilson_ci": "fqjax.studies.stats",
     "probability_of_improvement": "fqjax.studies.stats",
+    # hyperparameter search (needs optuna: fqjax[tune])
+    "tune": "fqjax.studies.tune",
+    "load_tune": ("fqjax.studies.tune", "load"),
+    "parse_tune": ("fqjax.studies.tune", "parse"),
+    "TuneError": "fqjax.studies.tune",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

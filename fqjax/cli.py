@@ -313,6 +313,20 @@ def _sweep(args) -> int:
     return 0
 
 
+def _tune(args) -> int:
+    from fqjax.studies import tune
+    spec = tune.load(args.file)
+    print(f"fqjax tune {args.file}: {spec.trials} configurations x {spec.seeds} seeds, batches "
+          f"of {spec.batch} ({spec.sampler}, pruner {spec.pruner}) -> {args.out}/", flush=True)
+    summary = tune.run(spec, args.out, args.storage, log=lambda line: print(line, flush=True))
+    if summary is not None:
+        plots = [k for k, v in summary["plots"].items() if v == "written"]
+        print(f"wrote trials.csv, confirm/, best.toml, best_set.txt, summary.json"
+              f"{''.join(', ' + p for p in plots)} to {args.out}/")
+        _maybe_report(args, args.out)
+    return 0
+
+
 def _seeds(args) -> int:
     from fqjax import io
     from fqjax.studies import seeds
@@ -416,6 +430,13 @@ def main(argv=None) -> int:
         g.add_argument("--coordinator", default=None, metavar="HOST:PORT")
         g.add_argument("--num-processes", type=int, default=None)
         g.add_argument("--process-id", type=int, default=None)
+    tu = sub.add_parser("tune", help="a hyperparameter search on Optuna: resumable, shared by "
+                        "several processes or hosts (docs/tune.md)")
+    tu.add_argument("file", help="a tune file, e.g. sweeps/tune_cartpole_optimistic.toml")
+    tu.add_argument("--out", required=True, help="study folder (resumed or joined if it exists)")
+    tu.add_argument("--storage", default=None, metavar="URL",
+                    help="an Optuna database URL shared by several hosts, e.g. "
+                         "postgresql://user@host/db (default: OUT/study.db, SQLite)")
     pl = sub.add_parser("plot", help="draw a sweep folder: curves, heatmaps, distributions")
     pl.add_argument("dir", help="a folder written by fqjax sweep or fqjax seeds")
     pl.add_argument("--format", default="png", choices=["png", "pdf", "svg"])
@@ -426,7 +447,7 @@ def main(argv=None) -> int:
     an.add_argument("file", help="a portable FCS file, e.g. runs/train/fcs.json")
     an.add_argument("--out", default="run.gif", help="output file (.gif, or .mp4 with ffmpeg)")
     an.add_argument("--fps", type=int, default=12)
-    for q in (t, sw, s):
+    for q in (t, sw, s, tu):
         q.add_argument("--report", action="store_true", help="also write OUT/report.html")
     r = sub.add_parser("rules", help="print a saved FCS (fcs.json) as linguistic rules")
     r.add_argument("file", help="a portable FCS file, e.g. runs/paper/fcs.json")
@@ -435,11 +456,12 @@ def main(argv=None) -> int:
                    help="fll: the controller in the fuzzylite language")
     args = parser.parse_args(argv)
     args.argv = argv
-    if args.command in ("sweep", "seeds", "plot"):
+    if args.command in ("sweep", "seeds", "plot", "tune"):
         from fqjax.studies.results import ResultsError
         from fqjax.studies.sweeps import SweepError
         try:
-            return {"sweep": _sweep, "seeds": _seeds, "plot": _plot}[args.command](args)
+            return {"sweep": _sweep, "seeds": _seeds, "plot": _plot,
+                    "tune": _tune}[args.command](args)
         except (SweepError, ResultsError) as err:
             print(f"fqjax: error: {err}", file=sys.stderr)
             return 2

@@ -167,11 +167,15 @@ def write_report(folder, retrain: bool = True) -> Path:
     t0 = time.perf_counter()
     if (folder / "summary.json").exists() and (folder / "result.npz").exists():
         data = _train_data(folder)
+    elif (folder / "tune.toml").exists() and (folder / "summary.json").exists():
+        from fqjax.studies.tune import report_data
+        data = report_data(folder, retrain)
     elif (folder / "sweep.toml").exists() and (folder / "summary.csv").exists():
         data = _sweep_data(folder, retrain)
     else:
-        raise ValueError(f"{folder} is neither a fqjax train folder (summary.json, result.npz) "
-                         "nor a finished sweep (sweep.toml, summary.csv)")
+        raise ValueError(f"{folder} is neither a fqjax train folder (summary.json, result.npz), "
+                         "a finished search (tune.toml, summary.json) nor a finished sweep "
+                         "(sweep.toml, summary.csv)")
     data["written_s"] = round(time.perf_counter() - t0, 2)
     path = folder / "report.html"
     io.write_text(path, _page(data))
@@ -196,6 +200,8 @@ document.documentElement.setAttribute('data-errors','0');</script>
 </head><body>
 <header><h1 id="title"></h1><div id="meta"></div></header>
 <main>
+<section id="search-sec"><h2>Search <small>(every configuration; click a column to sort)</small></h2>
+<div id="search"></div></section>
 <section id="curves-sec"><h2>Learning curve</h2><div id="curves"></div></section>
 <section id="summary-sec"><h2>Configurations</h2><div id="summary"></div></section>
 <section id="fcs-sec"><h2>The representative best FCS</h2>
@@ -269,11 +275,11 @@ function curves() {
     if (c.trials) {
       const nt = c.trials.length, per = nt / bl.length;
       const Xt = t => L + (W - L - R) * (t - 0.5) / nt;
-      el('polyline', {points: c.trials.map((t, i) => `${Xt(i + 1)},${Y(t.payoff)}`).join(' '), fill: 'none', stroke: col, 'stroke-opacity': 0.35}, svg);
+      el('polyline', {points: c.trials.map((t, i) => `${Xt(i + 1)},${Y(t.payoff)}`).join(' '), class: 'curve-trials', fill: 'none', stroke: col, 'stroke-opacity': 0.35}, svg);
     }
     const band = bl.map((b, i) => `${X(i + 1)},${Y(b.payoff_hi)}`).concat(bl.slice().reverse().map((b, i) => `${X(bl.length - i)},${Y(b.payoff_lo)}`));
-    el('polygon', {points: band.join(' '), fill: col, 'fill-opacity': 0.18, stroke: 'none'}, svg);
-    el('polyline', {points: bl.map((b, i) => `${X(i + 1)},${Y(b.payoff)}`).join(' '), fill: 'none', stroke: col, 'stroke-width': 2}, svg);
+    el('polygon', {points: band.join(' '), class: 'curve-band', fill: col, 'fill-opacity': 0.18, stroke: 'none'}, svg);
+    el('polyline', {points: bl.map((b, i) => `${X(i + 1)},${Y(b.payoff)}`).join(' '), class: 'curve-mean', fill: 'none', stroke: col, 'stroke-width': 2}, svg);
     el('text', {x: L + 8, y: T + 14 + 14 * k, fill: col}, svg, c.label);
   });
   const step = nb <= 10 ? 1 : nb <= 50 ? 5 : Math.ceil(nb / 10 / 5) * 5;
@@ -289,7 +295,7 @@ function summaryTable() {
   sortable(document.getElementById('summary'), D.summary, cols, 'summary-table');
 }
 
-const COUNTS = new Set(['rule', 'fired', 'learners']);   // shown as integers, the rest to 4 places
+const COUNTS = new Set(['rule', 'fired', 'learners', 'k', 'batch', 'pruned_at', 'blocks_run']);   // shown as integers, the rest to 4 places
 function sortable(host, rows, cols, id) {
   const table = document.createElement('table'); table.id = id;
   const head = table.insertRow();
@@ -415,9 +421,22 @@ const fp = document.getElementById('fcs-pick');
 D.fcs.forEach((f, k) => { const o = document.createElement('option'); o.value = k; o.textContent = f.label; fp.appendChild(o); });
 fp.onchange = e => pickFcs(+e.target.value);
 
+function searchTable() {   // fqjax tune: the search's configurations
+  const sec = document.getElementById('search-sec');
+  if (!D.search) { sec.style.display = 'none'; return; }
+  sortable(document.getElementById('search'), D.search.rows,
+           D.search.cols.map(c => [c, c, c === 'state' ? 'l' : undefined]), 'search-table');
+}
+
 curves();
+searchTable();
 summaryTable();
 if (D.fcs.length) pickFcs(0); else document.getElementById('fcs-sec').style.display = 'none';
-if (location.hash === '#autoplay') play();
+// #autoplay plays test run 0; #run=J&step=K shows run J at step K (a link to a frame).
+const HASH = new URLSearchParams(location.hash.slice(1));
+const hashRun = HASH.has('run') ? Math.floor(+HASH.get('run')) : 0;
+if (D.fcs.length && hashRun > 0 && fcs.runs[hashRun]) { document.getElementById('run-pick').value = hashRun; pickRun(hashRun); }
+if (D.fcs.length && HASH.has('step')) { step = Math.max(0, Math.min(run.steps, Math.floor(+HASH.get('step')) || 0)); show(); }
+if (D.fcs.length && HASH.has('autoplay')) play();
 document.body.dataset.ready = '1';
 """

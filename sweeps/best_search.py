@@ -14,6 +14,11 @@ FCS passes the greedy test from both poses. Writes JSON to OUT:
 
     python sweeps/best_search.py --samples 128 --seeds 8 --top 4 --confirm 256 --out docs/best
     python sweeps/best_search.py --final-only --out docs/best     # the last stage again
+
+``fqjax tune`` (docs/tune.md) is the general form of this search (any sampler, pruning,
+resume, several hosts); this script stays because the documented results and the JSON
+other scripts read come from its random streams (``sweeps/tune_cartpole_optimistic.toml``
+is its CartPole search with TPE).
 """
 from __future__ import annotations
 

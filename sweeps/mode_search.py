@@ -14,6 +14,10 @@ of each variant with more seeds. Writes JSON to OUT. Usage:
 ``--factorial`` replaces the four variants by every combination of accuracy x
 fitness update x credit x target x Delta-q estimate (48), camera on only
 unless ``--camera both``.
+
+``fqjax tune`` (docs/tune.md) is the general form of this search (any sampler, pruning,
+resume, several hosts); this script stays because the documented results and the JSON
+other scripts read come from its random streams.
 """
 from __future__ import annotations
 
