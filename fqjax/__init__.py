@@ -1,28 +1,35 @@
 """fqjax: accuracy-based fuzzy Q-learning (Gu & Hu), vectorised in JAX, on any task.
 
+The package in layers, each importing only the ones below it (docs/design.md;
+``tests/test_layers.py`` checks it): ``core`` (the paper's equations) and the base
+modules ``files``, ``plotting``, ``version``, ``testing`` → ``portable`` (FCS files
+and rules, NumPy only) → the spec (``config``, ``keys``, ``defaults``, ``env``) →
+``learner`` → ``results`` → ``population`` → ``studies`` → ``app`` (the command
+line, reports, figures, bench).
+
 Names are re-exported lazily (PEP 562), so that ``fqjax.deploy`` imports without
 JAX and ``fqjax.core`` (the paper's equations) without any environment. Importing
 fqjax gives JAX one CPU device per core when nobody chose a count and JAX has
-not started yet (:mod:`fqjax.cpu`).
+not started yet (:mod:`fqjax.population.devices`).
 """
 from __future__ import annotations
 
 import importlib
 import importlib.util
 
-__version__ = "0.2.0"
+from fqjax.version import __version__
 
 _EXPORTS = {
     # structure, params, environments
     "Config": "fqjax.config",
     "Params": "fqjax.config",
     "MODES": "fqjax.config",
-    "default_params": "fqjax.config",
+    "default_params": "fqjax.defaults",
     "validate_params": "fqjax.config",
-    "default_config": "fqjax.partitions",
-    "Environment": "fqjax.env",
-    "make_env": "fqjax.env",
-    "register_env": "fqjax.env",
+    "default_config": "fqjax.defaults",
+    "Environment": "fqjax.env.protocol",
+    "make_env": "fqjax.env.registry",
+    "register_env": "fqjax.env.registry",
     # the paper's equations (fqjax.core)
     "memberships": "fqjax.core.fuzzy",
     "firing_strengths": "fqjax.core.fuzzy",
@@ -31,20 +38,20 @@ _EXPORTS = {
     "update_fitness": "fqjax.core.fitness",
     "select_winners": "fqjax.core.ga",
     # one learner, the population trainer, the greedy test
-    "LearnerState": "fqjax.learner",
-    "init": "fqjax.learner",
-    "run_trial": "fqjax.learner",
-    "train": "fqjax.trainer",
-    "Result": "fqjax.trainer",
-    "evaluate": "fqjax.trainer",
-    "make_train": "fqjax.pure",
-    "load_result": "fqjax.result_file",
-    "ResultFileError": "fqjax.result_file",
-    "test_fcs": "fqjax.trainer",
-    "rollout": "fqjax.greedy",
-    "Rollout": "fqjax.greedy",
+    "LearnerState": "fqjax.learner.state",
+    "init": "fqjax.learner.state",
+    "run_trial": "fqjax.learner.trial",
+    "train": "fqjax.population.train",
+    "Result": "fqjax.results.result",
+    "evaluate": "fqjax.population.evaluate",
+    "make_train": "fqjax.learner.protocol",
+    "load_result": "fqjax.results.result",
+    "ResultFileError": "fqjax.results.files",
+    "test_fcs": "fqjax.population.evaluate",
+    "rollout": "fqjax.results.rollout",
+    "Rollout": "fqjax.learner.rollout",
     # learned rules
-    "save_fcs": "fqjax.portable.rules",
+    "save_fcs": "fqjax.results.fcs",
     "rule_table": "fqjax.portable.rules",
     "population_summary": "fqjax.portable.rules",
     # sweeps and seed studies
@@ -52,8 +59,8 @@ _EXPORTS = {
     "load_sweep": ("fqjax.studies.sweeps", "load"),
     "parse_sweep": ("fqjax.studies.sweeps", "parse"),
     "SweepError": "fqjax.studies.sweeps",
-    "read_results": "fqjax.studies.results",
-    "ResultsError": "fqjax.studies.results",
+    "read_results": "fqjax.studies.tables",
+    "ResultsError": "fqjax.studies.tables",
     "seed_study": ("fqjax.studies.seeds", "study"),
     "seed_report": ("fqjax.studies.seeds", "report"),
     "bootstrap_mean_ci": "fqjax.studies.stats",
@@ -85,7 +92,7 @@ def __dir__():
 
 try:  # a missing (or broken) JAX must not stop `import fqjax.deploy`
     if importlib.util.find_spec("jax") is not None:
-        from fqjax import cpu as _cpu
-        _cpu.configure()
+        from fqjax.population import devices as _devices
+        _devices.configure()
 except ImportError:
     pass

@@ -5,6 +5,9 @@ partitions, the modes, the protocol. ``Params`` is a pytree of numbers; every le
 may carry a leading learner axis, so one batch can hold learners that differ in
 any hyperparameter (a sweep is just a batch of params). Both are checked on the
 host, before anything compiles, with errors that name the field and the value.
+
+(Spec layer, with :mod:`fqjax.keys`, :mod:`fqjax.defaults` and :mod:`fqjax.env`:
+imports nothing above it.)
 """
 from __future__ import annotations
 
@@ -179,6 +182,12 @@ class Config:
     def num_trials(self) -> int:
         return self.trials_per_block * self.blocks
 
+    def structure(self) -> "Config":
+        """This config with the protocol's length and the best-FCS rule at fixed
+        values (``blocks=1, best="payoff"``): what a learner's trial and greedy-test
+        programs depend on, and what a continuation must keep."""
+        return self.replace(blocks=1, best="payoff")
+
     def replace(self, **changes) -> "Config":
         """A copy with ``changes``. A new ``selection`` also brings its structural
         defaults for the fields that still hold the old selection's defaults."""
@@ -229,21 +238,6 @@ class Params:
     q_max: Any = 100.0
     explore_final: Any = 0.0
     env: Any = None
-
-
-def default_params(config: Config | None = None, env=None) -> Params:
-    """The default (unbatched) params, with ``env``'s numbers (``env.params``) as
-    ``params.env`` (chase-ball's when ``env`` is None; an env object, or a name for
-    :func:`fqjax.make_env`).
-
-    The learner numbers are :class:`Params`' defaults, except for a selection mode
-    with defaults of its own (``SELECTION_PARAMS``: ``optimistic``'s, found by
-    ``sweeps/best_search.py`` on chase-ball). ``f_init`` is 0.5 (= 0.5 eta at the
-    default eta = 1; it does not follow eta).
-    """
-    from fqjax.env import resolve
-    own = SELECTION_PARAMS.get(config.selection, {}) if config is not None else {}
-    return Params(**own, env=resolve(env).params)
 
 
 # (low, high, low_open, high_open) of every learner field (env fields: env.check_params).
@@ -352,7 +346,7 @@ def validate_params(params: Params, num_learners: int | None = None, env=None) -
                          "[-q_max, q_max] (the q guard)")
     if env is None and params.env is None:
         return batched
-    from fqjax.env import resolve
+    from fqjax.env.registry import resolve
     env = resolve(env)
     env_params = env.params if params.env is None else params.env
     import jax

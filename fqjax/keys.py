@@ -24,6 +24,8 @@ of the ``jax.random`` calls named (:mod:`fqjax.core.rng`).
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from fqjax.core import rng
 
@@ -70,3 +72,25 @@ def retest_key(learner_key, run):
     """``best="retest"``: run ``run`` of the re-test that picks the best of the last
     block's FCSs (every FCS meets the same runs: common random numbers)."""
     return rng.fold_in(rng.fold_in(learner_key, TAG_RETEST), run)
+
+
+def raw_key(key):
+    """Raw ``u32[2]`` key data from a raw or typed (``jax.random.key``) key."""
+    key = jnp.asarray(key) if not isinstance(key, jax.Array) else key
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    return key
+
+
+def root_key(key):
+    """The root key as raw ``u32[2]`` data, from an int seed or a key array (raw or
+    typed); a ValueError names anything else."""
+    if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+        return jax.random.PRNGKey(int(key))
+    try:
+        key = raw_key(key)
+    except TypeError:
+        raise ValueError(f"key must be an int seed or a PRNG key, got {key!r}") from None
+    if key.shape != (2,) or key.dtype != jnp.uint32:
+        raise ValueError(f"key must be an int seed or a PRNG key, got {key!r}")
+    return key

@@ -100,7 +100,7 @@ def main():
 
     import numpy as np
 
-    from fqjax import io
+    from fqjax import files
     rng = np.random.default_rng(0)
     out = Path(args.out) / f"{args.name}.json"
     results = json.loads(out.read_text())["variants"] if args.final_only else []
@@ -119,7 +119,7 @@ def main():
         best = max(entry["confirmed"], key=lambda c: c["test_both"])
         print(f"{variant}: search best {both.max():.3f} mean {both.mean():.3f}; confirmed best "
               f"{best['test_both']:.3f} {best['params']} ({time.time() - t0:.0f} s)", flush=True)
-        io.write_json(out, {"variants": results})
+        files.write_json(out, {"variants": results})
     pool = sorted(((c["test_both"], e["variant"], c["params"]) for e in results
                    for c in e["confirmed"]), key=lambda x: -x[0])[:args.final]
     final = []
@@ -132,7 +132,7 @@ def main():
         print(f"final {variant} {params}: confirmed {score:.3f}, final {f_both[0]:.3f} "
               f"({time.time() - t0:.0f} s)", flush=True)
     final.sort(key=lambda e: -e["final_test_both"])
-    io.write_json(out, {"variants": results, "final": final})
+    files.write_json(out, {"variants": results, "final": final})
 
 
 if __name__ == "__main__":

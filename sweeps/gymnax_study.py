@@ -80,7 +80,8 @@ def table(rows):
 def figure(rows, path):
     import numpy as np
 
-    from fqjax.plots import _pyplot, _save
+    from fqjax.plotting import pyplot as _pyplot
+    from fqjax.plotting import save as _save
     plt = _pyplot()
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.6 * len(tasks), 3.6), squeeze=False)
@@ -107,7 +108,7 @@ def main():
                     help="use each mode's best params from DIR/search_TASK_MODE.json "
                          "(sweeps/best_search.py --env TASK --selection MODE), skip the rest")
     args = ap.parse_args()
-    from fqjax import io
+    from fqjax import files
     out = Path(args.out)
     rows = []
     for task in args.tasks:
@@ -120,8 +121,8 @@ def main():
             print(f"{task} {mode}: payoff {r['payoff_block1']:.3f} -> {r['payoff_block30']:.3f}, "
                   f"test all {r['test_all']:.3f}, {r['steps_per_learner']:,.0f} steps/learner, "
                   f"{r['train_s']:.0f} s", flush=True)
-            io.write_json(out / "gymnax_study.json", rows)
-            io.write_text(out / "gymnax_study.md", table(rows))
+            files.write_json(out / "gymnax_study.json", rows)
+            files.write_text(out / "gymnax_study.md", table(rows))
     figure(rows, out / "curves.png")
 
 

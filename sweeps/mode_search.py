@@ -88,7 +88,7 @@ def main():
     args = ap.parse_args()
     import numpy as np
 
-    from fqjax import io
+    from fqjax import files
     rng = np.random.default_rng(0)
     results = []
     tag = ("factorial_" if args.factorial else "") + ("step_" if args.ga_period == "step" else "")
@@ -124,7 +124,7 @@ def main():
                   f"confirmed best test-both {best['test_both']:.3f} "
                   f"(payoff {best['payoff_block1']:.3f} -> {best['payoff_block30']:.3f})",
                   flush=True)
-            io.write_json(out, results)  # after every variant: a stopped search keeps its part
+            files.write_json(out, results)  # after every variant: a stopped search keeps its part
 
 
 if __name__ == "__main__":

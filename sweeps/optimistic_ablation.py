@@ -29,7 +29,7 @@ def main():
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--out", default="runs/best")
     args = ap.parse_args()
-    from fqjax import io
+    from fqjax import files
     from fqjax.studies import stats
     rows = []
     for name, cfg_kw, p_kw in ROWS:
@@ -48,8 +48,8 @@ def main():
              "env steps per learner |", "|---|---|---:|---:|"]
     lines += [f"| {r['row']} | {r['test_both']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] | "
               f"{r['payoff_block30']:.3f} | {r['steps_per_learner']:,.0f} |" for r in rows]
-    io.write_json(Path(args.out) / "ablation.json", rows)
-    io.write_text(Path(args.out) / "ablation.md", "\n".join(lines) + "\n")
+    files.write_json(Path(args.out) / "ablation.json", rows)
+    files.write_text(Path(args.out) / "ablation.md", "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -109,7 +109,8 @@ def ppo_row(budget, seeds, tests, label="equal env steps"):
 
 
 def figure(rows, path):
-    from fqjax.plots import _pyplot, _save
+    from fqjax.plotting import pyplot as _pyplot
+    from fqjax.plotting import save as _save
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for method in [*MODES, "ppo"]:
@@ -153,13 +154,13 @@ def main():
     ap.add_argument("--ppo-tests", type=int, default=50)
     ap.add_argument("--out", default="runs/peers")
     args = ap.parse_args()
-    from fqjax import io
+    from fqjax import files
     out = Path(args.out)
     rows = []
 
     def save():
-        io.write_json(out / "peers.json", rows)
-        io.write_text(out / "peers.md", table(rows))
+        files.write_json(out / "peers.json", rows)
+        files.write_text(out / "peers.md", table(rows))
     for budget in args.budgets:
         for mode in args.modes:
             rows.append(fuzzy_row(mode, budget, args.learners))

@@ -41,7 +41,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/gymnax")
     args = ap.parse_args()
-    from fqjax import io
+    from fqjax import files
     rows = []
     for task in args.tasks:
         rows.append(run(task, args.learners, args.seed))
@@ -53,8 +53,8 @@ def main():
         lines.append(f"| {r['task']} | {r['rules']} | {r['learners']} | {r['test_payoff']:.3f} | "
                      f"{r['test_success_per_run']:.3f} | {r['test_all']:.3f} [{lo:.3f}, {hi:.3f}] |")
     out = Path(args.out)
-    io.write_json(out / "random_fcs.json", rows)
-    io.write_text(out / "random_fcs.md", "\n".join(lines) + "\n")
+    files.write_json(out / "random_fcs.json", rows)
+    files.write_text(out / "random_fcs.md", "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ def main():
     args = ap.parse_args()
     import numpy as np
 
-    from fqjax import io
+    from fqjax import files
     from fqjax.studies import stats
 
     rows, curves = [], {}
@@ -52,7 +52,7 @@ def main():
             print(json.dumps({k: v for k, v in row.items() if k != "payoff_per_block"}),
                   flush=True)
     out = Path(args.out)
-    io.write_json(out / "selection.json", rows)
+    files.write_json(out / "selection.json", rows)
     f = lambda v: f"{v[0]:.3f} [{v[1]:.3f}, {v[2]:.3f}]"  # noqa: E731
     lines = ["| selection | camera | payoff, block 1 | payoff, block 30 | success rate, block 30 "
              "| best FCS behind the ball from both poses | STOP share of best FCS's rules |",
@@ -62,8 +62,8 @@ def main():
                      f"{f(r['payoff_block1'])} | {f(r['payoff_block30'])} | "
                      f"{f(r['success_block30'])} | {f(r['test_both'])} | "
                      f"{r['stop_share_best_fcs']:.2f} |")
-    io.write_text(out / "selection.md", "\n".join(lines) + "\n")
-    from fqjax import plots
+    files.write_text(out / "selection.md", "\n".join(lines) + "\n")
+    from fqjax.app import figures as plots
     plots.block_curves(out / "selection.png", curves,
                        title=f"paper protocol, {args.learners} learners each (mean, 95% CI)")
     print("\n".join(lines))

@@ -130,7 +130,8 @@ def main():
     import numpy as np
 
     from fqjax_envs.chase_ball import COMMANDS
-    from fqjax import io, plots
+    from fqjax import files
+    from fqjax.app import figures as plots
 
     summary, data = [], {}
     for label, selection, structure, change in RUNS:
@@ -162,7 +163,7 @@ def main():
                             "best_sample": float(samples.max()),
                             "best_confirmed": float(confirmed.max())}
         print(json.dumps(report["search"]), flush=True)
-    io.write_json(out / "why_paper.json", report)
+    files.write_json(out / "why_paper.json", report)
 
     plt = plots._pyplot()
     fig, ax = plt.subplots(1, 4 if samples.size else 3, figsize=(19 if samples.size else 15, 4.2))

@@ -1,7 +1,8 @@
 """`fqjax bench`'s rows run (their figures are measured, not tested: speed.md)."""
 import numpy as np
 
-from fqjax import bench, default_config, default_params, make_env
+from fqjax import default_config, default_params, make_env
+from fqjax.app import bench
 
 
 def test_trainer_row_and_env_rows_report_what_they_measured():

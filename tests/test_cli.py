@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from fqjax.cli import main
+from fqjax.app.cli import main
 
 
 def test_train_writes_results_and_plots(tmp_path, capsys):
@@ -36,7 +36,7 @@ def test_train_rejects_bad_input(argv, match, capsys, tmp_path):
 
 
 def test_console_script_help():
-    r = subprocess.run([sys.executable, "-m", "fqjax.cli", "train", "--help"],
+    r = subprocess.run([sys.executable, "-m", "fqjax", "train", "--help"],
                        capture_output=True, text=True, check=True)
     assert "--learners" in r.stdout
 

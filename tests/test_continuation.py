@@ -19,8 +19,8 @@ import pytest
 from test_schedules import assert_trials_match, oracle_trials, stack
 
 import fqjax
-from fqjax import schedules
-from fqjax.learner import LearnerState
+from fqjax.learner import schedules
+from fqjax.learner.state import LearnerState
 
 CFG = fqjax.Config(selection="optimistic", blocks=2, trials_per_block=2)   # cosine
 TOTAL = CFG.replace(blocks=4)        # the programs of tests/test_schedules.py's optimistic
@@ -146,7 +146,7 @@ def test_continuation_with_decay_follows_the_total_schedule(decay):
 
     rows = np.array([0, 10, 20])     # one from each first chunk, both second chunks
     start = rows_of(loaded, rows)
-    lkeys = fqjax.trainer.learner_keys(np.asarray(loaded.key), loaded.learner_ids[rows])
+    lkeys = fqjax.keys.learner_keys(np.asarray(loaded.key), loaded.learner_ids[rows])
     state, per_trial = oracle_trials(TOTAL, start.params, lkeys, range(done, TOTAL.num_trials),
                                      state=start.state)
     got = rows_of(more, rows)

@@ -13,6 +13,7 @@ import pytest
 import fqjax
 from fqjax.core import fcs
 from fqjax.portable import deploy, rules
+from fqjax.results.fcs import fcs_dict
 from fqjax.core.fuzzy import firing_strengths
 from _optional import require
 
@@ -69,7 +70,7 @@ def test_file_round_trip_keeps_everything(tmp_path, trained):
 
 
 def _bad(tmp_path, trained, mutate):
-    d = rules.fcs_dict(trained, 0)
+    d = fcs_dict(trained, 0)
     d = json.loads(json.dumps(d))
     mutate(d)
     path = tmp_path / "bad.json"
@@ -173,7 +174,7 @@ def test_fll_export_runs_in_pyfuzzylite_with_the_same_commands(tmp_path, kw):
 
 
 def test_fll_export_rejects_what_fll_cannot_express(trained):
-    f = deploy.from_dict(rules.fcs_dict(trained, 0))
+    f = deploy.from_dict(fcs_dict(trained, 0))
     f.membership = "gaussian"
     with pytest.raises(ValueError, match="triangle and trapezoid"):
         rules.to_fll(f)

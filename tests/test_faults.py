@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from fqjax import io
-from fqjax.studies import results
+from fqjax import files
+from fqjax.studies import tables as results
 from fqjax.studies import sweeps as sw
 
 TINY = """
@@ -29,7 +29,7 @@ TABLES = ("results.csv", "learners.csv", "curves.csv", "summary.csv")
 
 
 class _Disk:
-    """Counts the bytes written through fqjax.io; with a budget, fails like a full disk."""
+    """Counts the bytes written through fqjax.files; with a budget, fails like a full disk."""
 
     def __init__(self, budget=None):
         self.budget, self.written = budget, 0
@@ -64,11 +64,11 @@ def _tables(folder):
 def reference(tmp_path_factory):
     folder = tmp_path_factory.mktemp("ref")
     disk = _Disk()
-    io._open, saved = disk.open, io._open
+    files._open, saved = disk.open, files._open
     try:
         sw.run(sw.parse(TINY), folder)
     finally:
-        io._open = saved
+        files._open = saved
     return _tables(folder), disk.written
 
 
@@ -77,7 +77,7 @@ def test_full_disk_at_any_write_loses_nothing(tmp_path, reference, monkeypatch):
     budgets = sorted(set(np.random.default_rng(0).integers(1, total, 8).tolist()))
     for k, budget in enumerate(budgets):
         folder = tmp_path / f"run{k}"
-        monkeypatch.setattr(io, "_open", _Disk(budget).open)
+        monkeypatch.setattr(files, "_open", _Disk(budget).open)
         with pytest.raises(OSError, match="No space left"):
             sw.run(sw.parse(TINY), folder)
         # Nothing half-written: every file present is complete, no temp files remain.
@@ -86,7 +86,7 @@ def test_full_disk_at_any_write_loses_nothing(tmp_path, reference, monkeypatch):
             g, c = (int(x[1:]) for x in chunk.stem.split("_"))
             learners = next(u[2] for u in sw.units(sw.parse(TINY)) if u[:2] == (g, c))
             results.read_chunk(chunk, sw.axes(sw.parse(TINY)), len(learners) * 2)
-        monkeypatch.setattr(io, "_open", open)
+        monkeypatch.setattr(files, "_open", open)
         sw.run(sw.parse(TINY), folder)                 # resume on a disk with room
         assert _tables(folder) == tables, budget
 
@@ -116,7 +116,7 @@ def test_damaged_chunks_are_detected_not_reused(tmp_path, reference, damage):
 
 
 def _cli(folder, kill_after=None):
-    cmd = [sys.executable, "-m", "fqjax.cli", "sweep", str(folder / "tiny.toml"),
+    cmd = [sys.executable, "-m", "fqjax", "sweep", str(folder / "tiny.toml"),
            "--out", str(folder / "out")]
     if kill_after is None:
         subprocess.run(cmd, check=True, capture_output=True)

@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fqjax.portable import deploy
-from fqjax.studies import results
+from fqjax.studies import tables as results
 from fqjax.studies import sweeps as sw
 
 GOOD_SWEEP = """[sweep]

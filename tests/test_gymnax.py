@@ -90,7 +90,7 @@ def test_train_on_cartpole_is_deterministic_across_n_and_chunks(cart):
 
 def test_cartpole_no_recompilation_and_vmap_over_env_params(cart):
     env, config, r = cart
-    from fqjax.trainer import _programs
+    from fqjax.population.programs import programs as _programs
     _, block = _programs(config, env)
     before = block._cache_size()
     params = fqjax.default_params(config, env)
@@ -157,7 +157,7 @@ def test_continuous_actions_and_bad_names_are_refused():
 
 def test_equation_modules_import_no_environment():
     code = ("import sys, fqjax.core.fuzzy, fqjax.core.ga, fqjax.core.sarsa, fqjax.core.fitness, "
-            "fqjax.core.fcs, fqjax.learner, fqjax.trainer\n"
+            "fqjax.core.fcs, fqjax.learner.trial, fqjax.population.train\n"
             "bad = [m for m in sys.modules if m.split('.')[0] in "
             "('brax', 'mujoco', 'gymnax', 'fqjax_envs', 'envs')]\n"
             "assert not bad, bad\n")

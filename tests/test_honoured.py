@@ -129,8 +129,10 @@ def test_random_starts_are_random_and_in_the_left_of_the_pitch():
     """start="random": every trial of every learner starts from its own pose, left of
     the ball (x in [0, ball_x - 2 d_near], any y, any heading), and training differs."""
     from fqjax import keys
-    from fqjax.learner import draw_trial, trial_start
-    from fqjax.trainer import broadcast_params, to_last
+    from fqjax.learner.randoms import draw_trial
+    from fqjax.learner.trial import trial_start
+    from fqjax.population.layout import to_last
+    from fqjax.population.params import broadcast_params
     config, env = CFG.replace(start="random"), ChaseBall()
     lk = np.asarray(keys.learner_keys(jax.random.PRNGKey(0), np.arange(50))).T
     params = to_last(broadcast_params(fqjax.default_params(), 50))

@@ -6,9 +6,10 @@ import pytest
 
 import fqjax
 from fqjax_envs import ChaseBall
-from fqjax import reference as ref
+from fqjax.testing import reference as ref
 from fqjax.keys import TAG_GA_STEP
-from fqjax.learner import init, run_trial
+from fqjax.learner.state import init
+from fqjax.learner.trial import run_trial
 
 CONFIGS = {
     "default": {},
@@ -134,7 +135,7 @@ def test_firing_strengths_match_reference():
 def test_trainer_matches_per_learner_trials_and_reference(name):
     """The trainer's learner-last batched program against the per-learner path and
     the NumPy reference, with the trainer's own keys (learner i, trial t)."""
-    from fqjax.learner import TAG_TRIAL
+    from fqjax.keys import TAG_TRIAL
     config = fqjax.Config(blocks=1, trials_per_block=4, **CONFIGS[name])
     params = params_for_test()
     result = fqjax.train(0, config, params, num_learners=3)

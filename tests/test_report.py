@@ -19,7 +19,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from fqjax.cli import main
+from fqjax.app.cli import main
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 if CHROMIUM is None and os.environ.get("FQJAX_REQUIRE_BROWSER") == "1":   # CI: must run
@@ -134,7 +134,7 @@ def oracle(run_dir):
 
     import fqjax
     import fqjax.deploy
-    from fqjax.env import resolve
+    from fqjax.env.registry import resolve
     with np.load(run_dir / "test.npz") as t:
         pay, suc = t["test_payoff"], t["test_success"]
     ok = np.flatnonzero(suc.all(axis=1))
@@ -338,7 +338,7 @@ def test_report_learning_curve_plots_the_blocks(run_dir, frames):
 
     Catches: a wrong column plotted (``Y(b.success)``), the points a block off
     (``X(i)``), the band's upper bound drawn from ``payoff_lo``."""
-    from fqjax.report import _read_csv
+    from fqjax.app.report import _read_csv
     dom = frames[0]["end"]
     blocks, trials = _read_csv(run_dir / "blocks.csv"), _read_csv(run_dir / "trials.csv")
     col = lambda rows, k: np.array([float(r[k]) for r in rows])  # noqa: E731

@@ -86,7 +86,7 @@ def test_random_bad_env_params_give_a_clear_error_before_compiling(case):
 
 
 def test_bad_env_params_stop_train_before_it_compiles():
-    from fqjax.trainer import _compiled_programs
+    from fqjax.population.programs import _compiled_programs
     before = _compiled_programs.cache_info().currsize
     p = fqjax.default_params()
     config = fqjax.Config(blocks=1, trials_per_block=7)   # a structure not compiled before

@@ -11,9 +11,12 @@ import numpy as np
 import pytest
 
 import fqjax
-from fqjax import keys, schedules
-from fqjax.learner import draw_trial, fired_dtype, init, step_uniforms, trial, trial_start
-from fqjax.trainer import broadcast_params
+from fqjax import keys
+from fqjax.learner import schedules
+from fqjax.learner.randoms import draw_trial, step_uniforms
+from fqjax.learner.state import fired_dtype, init
+from fqjax.learner.trial import trial, trial_start
+from fqjax.population.params import broadcast_params
 
 
 def closed_form(kind, t, config, final):
@@ -199,7 +202,7 @@ def test_trainer_applies_the_schedule_trial_by_trial(mode):
     last_fcs = []
     r = fqjax.train(7, config, params, n, callback=lambda b, o: last_fcs.append(o.winners))
     pb = jax.device_get(broadcast_params(params, n))
-    lkeys = fqjax.trainer.learner_keys(jnp.asarray(r.key), jnp.arange(n))
+    lkeys = fqjax.keys.learner_keys(jnp.asarray(r.key), jnp.arange(n))
     state, per_trial = oracle_trials(config, pb, lkeys, range(config.num_trials))
     assert_trials_match(r, state, per_trial)
     tpb = config.trials_per_block

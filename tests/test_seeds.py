@@ -57,7 +57,7 @@ def test_study_file_and_errors():
 
 def test_seed_study_report_and_plots(tmp_path):
     require("matplotlib")
-    from fqjax.studies.plots import plot
+    from fqjax.studies.figures import plot
     spec = seeds.study(12, chunk=8, set={"blocks": 2, "trials_per_block": 2},
                        vs={"selection": "egreedy"})
     sw.run(spec, tmp_path)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fqjax.studies import results
+from fqjax.studies import tables as results
 from fqjax.studies import sweeps as sw
 from _optional import require
 
@@ -58,7 +58,7 @@ def test_expansion_and_grouping():
 
 
 def _run_cli(folder, wait_for_chunk=False):
-    cmd = [sys.executable, "-m", "fqjax.cli", "sweep", str(folder / "tiny.toml"),
+    cmd = [sys.executable, "-m", "fqjax", "sweep", str(folder / "tiny.toml"),
            "--out", str(folder / "out")]
     if not wait_for_chunk:
         subprocess.run(cmd, check=True, capture_output=True)
@@ -157,7 +157,7 @@ def test_parquet_tables_match_the_csv(tmp_path):
         np.testing.assert_allclose(pq[key], csv[key], rtol=1e-6)
         np.testing.assert_array_equal(pq["nu"].astype(float), csv["nu"])
     require("matplotlib")
-    from fqjax.studies.plots import plot
+    from fqjax.studies.figures import plot
     names = {p.name for p in plot(tmp_path)}          # TINY has a 2-D grid
     assert names == {"curves.png", "heatmap_selection_env.camera.png",
                      "final_distribution.png"}
@@ -168,7 +168,7 @@ def _cli_sweep(folder, toml, env=None, extra=()):
     pipe nobody reads while the test waits on another process could fill up)."""
     (folder / "s.toml").write_text(toml)
     log = open(folder / f"log{len(list(folder.glob('log*')))}.txt", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "fqjax.cli", "sweep", str(folder / "s.toml"),
+    proc = subprocess.Popen([sys.executable, "-m", "fqjax", "sweep", str(folder / "s.toml"),
                              "--out", str(folder / "out"), *extra], env=env,
                             stdout=log, stderr=subprocess.STDOUT, text=True)
     log.close()  # the child holds its own copy

@@ -7,8 +7,9 @@ import pytest
 import fqjax
 import fqjax_envs
 from fqjax_envs import ChaseBall
-from fqjax.learner import init, run_trial
-from fqjax.trainer import _programs
+from fqjax.learner.state import init
+from fqjax.learner.trial import run_trial
+from fqjax.population.programs import programs as _programs
 
 CFG = fqjax.Config(blocks=2, trials_per_block=3)
 
@@ -34,7 +35,7 @@ def test_result_shapes_and_dtypes(result):
 
 def test_paper_protocol_state_fits_2_kb_per_learner():
     """Issue 5's target: q, dq, f f32[27, 6], winners u8[27], fire counts u16[27]."""
-    from fqjax.learner import fired_dtype
+    from fqjax.learner.state import fired_dtype
     config = fqjax.Config()
     state = init(jax.random.PRNGKey(0), fqjax.default_params(), config,
                  fired_dtype(config.num_trials * ChaseBall().max_steps))
@@ -197,7 +198,7 @@ def test_default_partitions_can_express_chase_ball():
     first-draft +-60 deg angle centres it succeeded in 0 of 200: the fuzzy vote
     switches from turning to forward at half the centre, 30 deg, outside the 20 deg
     behind-the-ball cone.)"""
-    from fqjax.greedy import play
+    from fqjax.learner.rollout import play
     config, env = fqjax.Config(), ChaseBall()
     params = fqjax.default_params()
     w = jnp.asarray(chase_fcs(config))

@@ -14,8 +14,9 @@ from _optional import require
 
 optuna = require("optuna")
 
-from fqjax import cli  # noqa: E402
-from fqjax.studies import claims, results  # noqa: E402
+from fqjax.app import cli  # noqa: E402
+from fqjax.studies import claims  # noqa: E402
+from fqjax.studies import tables as results  # noqa: E402
 from fqjax.studies import tune as tu  # noqa: E402
 
 # 4 configurations x 2 seeds in 2 batches; the best 2 re-tested on 4 fresh seeds. Every
@@ -204,7 +205,7 @@ def test_two_batch_search_writes_its_outputs(reference, capsys):
     assert sorted(t.user_attrs[claims.K] for t in study.trials) == [0, 1, 2, 3]
     assert all(t.value == t.user_attrs[tu.RESULT]["value"] for t in study.trials)
     # fqjax report DIR shows the search (the page's data; no re-training here).
-    from fqjax.report import write_report
+    from fqjax.app.report import write_report
     page = write_report(out, retrain=False).read_text()
     assert '"search":{"rows":[{"k":0' in page and "fqjax tune: tiny" in page
     # Running it again changes nothing and trains nothing.
@@ -249,7 +250,7 @@ def test_pruning_stops_a_run_whose_configurations_are_all_pruned(reference, tmp_
 
 
 def _start(root, out):
-    return subprocess.Popen([sys.executable, "-m", "fqjax.cli", "tune", str(root / "tiny.toml"),
+    return subprocess.Popen([sys.executable, "-m", "fqjax", "tune", str(root / "tiny.toml"),
                              "--out", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 

@@ -9,7 +9,7 @@ from flax import struct
 
 import fqjax
 from fqjax.portable import deploy
-from fqjax.studies import results
+from fqjax.studies import tables as results
 from fqjax.studies import sweeps as sw
 
 

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from fqjax.config import Config
-
 #: Gaussian memberships below this (about 5.3 sigma from the centre) are 0.
 GAUSSIAN_CUTOFF = 1e-6
 
@@ -50,8 +48,11 @@ def memberships(x, centers, shape: str = "triangle", plateau: float = 0.2):
     return jnp.clip(jnp.minimum(rise, fall), 0.0, 1.0)
 
 
-def rule_strengths(obs, config: Config):
+def rule_strengths(obs, config):
     """Unnormalised firing strengths delta ``f32[rules]`` of the grid rules (Eq. 2).
+
+    ``config``: the partitions, any object with ``centers``, ``membership``,
+    ``tnorm`` and ``plateau`` (a :class:`fqjax.Config`).
 
     Rule m combines one set of each input, row-major over inputs
     (m = 9 i_d + 3 i_b + i_g for 3 x 3 x 3), by the product t-norm (or ``min``).
@@ -71,7 +72,7 @@ def rule_strengths(obs, config: Config):
     return jnp.where(delta >= jnp.finfo(jnp.float32).tiny, delta, 0.0)
 
 
-def firing_strengths(obs, config: Config):
+def firing_strengths(obs, config):
     """Normalised firing strengths phi ``f32[rules]``, phi_m = delta_m / sum(delta).
 
     Sums to 1. If no rule fires at all (sum delta = 0, impossible for strong

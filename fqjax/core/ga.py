@@ -10,7 +10,6 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from fqjax.core import rng
-from fqjax.config import Config
 
 
 def wheel_weights(weights):
@@ -62,10 +61,11 @@ def draw_uniforms(key, num_rules: int):
     return rng.uniform(key, (3, num_rules))
 
 
-def select_winners(u, q, fitness, params, config: Config):
+def select_winners(u, q, fitness, params, config):
     """New winners ``i32[rules]`` for every rule, by ``config.selection``.
 
-    ``u`` is ``f32[3, rules]`` uniforms (:func:`draw_uniforms`).
+    ``u`` is ``f32[3, rules]`` uniforms (:func:`draw_uniforms`); ``config``: any
+    object with a ``selection`` (a :class:`fqjax.Config`).
 
     ``paper``: w_m ~ roulette over the accuracy fitness f_m (Section III), then
     mutation with probability p_m. ``xcs``: roulette over fitness x shifted q, then

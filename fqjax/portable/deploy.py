@@ -163,8 +163,8 @@ def _names(value, what, n=None):
     return list(value)
 
 
-def from_dict(d) -> FCS:
-    """Checks and converts the JSON content of an FCS file."""
+def _check_head(d):
+    """The format and version (returned) and the top-level keys."""
     _require(isinstance(d, dict), "FCS file: top level must be a JSON object")
     _require(d.get("format") == FORMAT, f"FCS file: format must be {FORMAT!r}, "
              f"got {d.get('format')!r}")
@@ -174,7 +174,11 @@ def from_dict(d) -> FCS:
              f"{', '.join(map(str, READS))})")
     for key in ("partitions", "rules", "config"):
         _require(key in d, f"FCS file: missing key {key!r}")
-    parts = d["partitions"]
+    return version
+
+
+def _centers(parts, version):
+    """partitions.centers: per input >= 2 finite, ascending centres, fit for float32."""
     _require(isinstance(parts, dict) and isinstance(parts.get("centers"), list)
              and parts["centers"], "FCS file: partitions.centers must list the inputs' centres")
     _require(version >= 2 or len(parts["centers"]) == 3,
@@ -196,37 +200,35 @@ def from_dict(d) -> FCS:
                  f"FCS file: partitions.centers[{i}] must be strictly ascending in float32, "
                  f"got {c}")
         centers.append([float(v) for v in c])
-    membership = parts.get("membership")
-    _require(membership in ("triangle", "trapezoid", "gaussian"),
-             f"FCS file: partitions.membership {membership!r} is unknown")
-    tnorm = parts.get("tnorm")
-    _require(tnorm in ("product", "min"), f"FCS file: partitions.tnorm {tnorm!r} is unknown")
-    _require(isinstance(d["config"], dict), "FCS file: config must be a JSON object")
-    inference = d["config"].get("inference")
-    _require(inference in ("vote", "max", "blend"),
-             f"FCS file: config.inference {inference!r} is unknown")
-    if version >= 2:
-        inputs = _names(parts.get("inputs"), "partitions.inputs", len(centers))
-        commands = _names(d.get("commands"), "commands")
-        labels = parts.get("labels")
-        _require(isinstance(labels, list) and len(labels) == len(centers),
-                 "FCS file: partitions.labels must list each input's set labels")
-        labels = [_names(lab, f"partitions.labels[{i}]", len(c))
-                  for i, (lab, c) in enumerate(zip(labels, centers))]
-        env = d.get("env", {})
-        _require(isinstance(env, dict), "FCS file: env must be a JSON object")
-        params = d.get("params", {})
-        _require(isinstance(params, dict) and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in params.values()),
-            "FCS file: params must map names to numbers")
-    else:
-        inputs, commands = list(INPUTS), list(COMMANDS)
+    return centers
+
+
+def _names_and_env(d, parts, version, centers):
+    """(inputs, commands, set labels, env, params) of a version 2 file, or chase-ball's
+    for version 1."""
+    if version < 2:
         labels = [list(x) if len(x) == len(c) else set_labels(len(c), i)
                   for i, (x, c) in enumerate(zip(LABELS, centers))]
-        env, params = {"spec": {"name": "chase_ball"}}, {}
-    m = int(np.prod([len(c) for c in centers]))
-    k = len(commands)
-    rules = d["rules"]
+        return list(INPUTS), list(COMMANDS), labels, {"spec": {"name": "chase_ball"}}, {}
+    inputs = _names(parts.get("inputs"), "partitions.inputs", len(centers))
+    commands = _names(d.get("commands"), "commands")
+    labels = parts.get("labels")
+    _require(isinstance(labels, list) and len(labels) == len(centers),
+             "FCS file: partitions.labels must list each input's set labels")
+    labels = [_names(lab, f"partitions.labels[{i}]", len(c))
+              for i, (lab, c) in enumerate(zip(labels, centers))]
+    env = d.get("env", {})
+    _require(isinstance(env, dict), "FCS file: env must be a JSON object")
+    params = d.get("params", {})
+    _require(isinstance(params, dict) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in params.values()),
+        "FCS file: params must map names to numbers")
+    return inputs, commands, labels, env, params
+
+
+def _rule_arrays(rules, m: int, k: int) -> dict:
+    """rules.winners, q, dq, fitness, fired: shapes, finite, in their dtype's range,
+    whole numbers where integer, winners command indices."""
     _require(isinstance(rules, dict), "FCS file: rules must be a JSON object")
     arrays = {}
     for name, shape, dtype in (("winners", (m,), np.int32), ("q", (m, k), F32),
@@ -250,6 +252,25 @@ def from_dict(d) -> FCS:
         arrays[name] = a.astype(dtype)
     _require(np.all((arrays["winners"] >= 0) & (arrays["winners"] < k)),
              f"FCS file: rules.winners must be command indices in [0, {k})")
+    return arrays
+
+
+def from_dict(d) -> FCS:
+    """Checks and converts the JSON content of an FCS file."""
+    version = _check_head(d)
+    parts = d["partitions"]
+    centers = _centers(parts, version)
+    membership = parts.get("membership")
+    _require(membership in ("triangle", "trapezoid", "gaussian"),
+             f"FCS file: partitions.membership {membership!r} is unknown")
+    tnorm = parts.get("tnorm")
+    _require(tnorm in ("product", "min"), f"FCS file: partitions.tnorm {tnorm!r} is unknown")
+    _require(isinstance(d["config"], dict), "FCS file: config must be a JSON object")
+    inference = d["config"].get("inference")
+    _require(inference in ("vote", "max", "blend"),
+             f"FCS file: config.inference {inference!r} is unknown")
+    inputs, commands, labels, env, params = _names_and_env(d, parts, version, centers)
+    arrays = _rule_arrays(d["rules"], int(np.prod([len(c) for c in centers])), len(commands))
     return FCS(centers=centers, membership=membership, tnorm=tnorm, inference=inference,
                plateau=float(parts.get("plateau", 0.2)), config=d["config"],
                meta=d.get("meta", {}), inputs=inputs, commands=commands, labels=labels,
@@ -295,7 +316,7 @@ def to_dict(centers, membership, tnorm, plateau, config: dict, winners, q, dq, f
 
 def save(path, d: dict):
     """Writes an FCS file atomically (complete or absent), after checking it loads."""
-    from fqjax import io  # standard library only, like this module
+    from fqjax import files  # standard library only, like this module
     from_dict(d)
-    with io.atomic_open(path) as f:
+    with files.atomic_open(path) as f:
         json.dump(d, f, indent=1)

@@ -11,10 +11,11 @@ import json
 
 import numpy as np
 
+from fqjax.config import Config
+from fqjax.defaults import default_params
 from fqjax.studies import stats
-from fqjax.config import Config, default_params
-from fqjax.studies.results import read_results
 from fqjax.studies.sweeps import SweepError, parse
+from fqjax.studies.tables import read_results
 
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 
@@ -46,8 +47,8 @@ def _base_value(key, set_kw, env="chase_ball"):
     """The base configuration's value of ``key`` (``set_kw``'s, or the default)."""
     if key in set_kw:
         return set_kw[key]
-    from fqjax.env import make_env
-    from fqjax.partitions import default_config
+    from fqjax.defaults import default_config
+    from fqjax.env.registry import make_env
     env_obj = make_env(env)
     fields = {f.name for f in dataclasses.fields(Config)}
     try:

@@ -43,12 +43,20 @@ from pathlib import Path
 
 import numpy as np
 
-from fqjax import io
-from fqjax.config import MODES, Config, Params, default_params, validate_params
+from fqjax import files
+from fqjax.config import MODES, Config, Params, validate_params
+from fqjax.defaults import default_config, default_params
+from fqjax.env.registry import make_env
+from fqjax.env.registry import spec as env_spec
+from fqjax.population.evaluate import evaluate
+from fqjax.population.layout import CHUNK_PER_DEVICE
+from fqjax.population.train import train
+from fqjax.studies import tables
+from fqjax.version import __version__
 
 _SWEEP_KEYS = {"seeds": int, "seed": int, "chunk": int, "name": str, "env": str}
-_CONFIG_FIELDS = {f.name: f.type for f in dataclasses.fields(Config)}
-_PARAM_FIELDS = [f.name for f in dataclasses.fields(Params) if f.name != "env"]
+CONFIG_FIELDS = {f.name: f.type for f in dataclasses.fields(Config)}
+PARAM_FIELDS = [f.name for f in dataclasses.fields(Params) if f.name != "env"]
 
 
 class SweepError(ValueError):
@@ -67,10 +75,10 @@ class Sweep:
 
 
 def _apply(config_kw, params, key, value, where):
-    learner = set(_PARAM_FIELDS)
+    learner = set(PARAM_FIELDS)
     env = {f.name for f in dataclasses.fields(params.env)} if dataclasses.is_dataclass(
         params.env) else set()
-    if key in _CONFIG_FIELDS:
+    if key in CONFIG_FIELDS:
         if key == "centers" and "grid" in where:
             raise SweepError(f"{where}: centers cannot be a grid axis; set them in [config]")
         if key in MODES and not isinstance(value, str):
@@ -101,8 +109,8 @@ def _apply(config_kw, params, key, value, where):
                      f"or env.NAME)")
 
 
-def parse(text: str, source: str = "<string>") -> Sweep:
-    """Parses and checks a sweep file's text (no compilation)."""
+def _document(text: str, source: str) -> dict:
+    """The file's TOML, its tables checked."""
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -111,6 +119,11 @@ def parse(text: str, source: str = "<string>") -> Sweep:
     if unknown:
         raise SweepError(f"{source}: unknown table(s) {sorted(unknown)}; "
                          "use [sweep], [config], [params], [[grid]], [[random]]")
+    return doc
+
+
+def _head(doc: dict, source: str):
+    """The [sweep] table checked: (head, seeds, chunk, env)."""
     head = doc.get("sweep", {})
     for k, v in head.items():
         if k not in _SWEEP_KEYS:
@@ -123,19 +136,22 @@ def parse(text: str, source: str = "<string>") -> Sweep:
             raise SweepError(f"{source}: [sweep] {k} must be in [1, 2^31), got {v}")
     if not 0 <= head.get("seed", 0) < 2 ** 32:
         raise SweepError(f"{source}: [sweep] seed must be in [0, 2^32), got {head['seed']}")
-    env_name = head.get("env", "chase_ball")
     try:
-        from fqjax.env import make_env
-        env = make_env(env_name)
+        env = make_env(head.get("env", "chase_ball"))
     except (ValueError, TypeError) as err:
         raise SweepError(f"{source}: [sweep] env: {err}") from None
-    from fqjax.partitions import default_config
+    return head, seeds, chunk, env
+
+
+def _base(doc: dict, source: str, env):
+    """[config] and [params]: (base Config, its changed fields, base params, the
+    [params] entries to apply to each configuration's own defaults)."""
     base_config = default_config(env)
     base_kw, base_params = {}, default_params(base_config, env)
-    overrides = []       # [params] entries, applied to each configuration's defaults
+    overrides = []
     for k, v in doc.get("config", {}).items():
         base_params = _apply(base_kw, base_params, k, v, f"{source}: [config]")
-        if k not in _CONFIG_FIELDS:
+        if k not in CONFIG_FIELDS:
             raise SweepError(f"{source}: [config] {k!r} is not a Config field")
     for k, v in doc.get("params", {}).items():
         if k == "env" and isinstance(v, dict):
@@ -144,11 +160,15 @@ def parse(text: str, source: str = "<string>") -> Sweep:
                 base_params = _apply(base_kw, base_params, f"env.{ek}", ev, where)
                 overrides.append((f"env.{ek}", ev, where))
             continue
-        if k in _CONFIG_FIELDS:
+        if k in CONFIG_FIELDS:
             raise SweepError(f"{source}: [params] {k!r} is a Config field: put it in [config]")
         base_params = _apply(base_kw, base_params, k, v, f"{source}: [params]")
         overrides.append((k, v, f"{source}: [params]"))
-    # Without any axis the sweep is the base configuration alone.
+    return base_config, base_kw, base_params, overrides
+
+
+def _grid_points(doc: dict, source: str) -> list:
+    """The union of the [[grid]]s' products (the base alone if there is no axis)."""
     grids = doc.get("grid", [] if "random" in doc else [{}])
     if isinstance(grids, dict):
         grids = [grids]
@@ -163,10 +183,17 @@ def parse(text: str, source: str = "<string>") -> Sweep:
             point = dict(zip(keys, values))
             if point not in points:
                 points.append(point)
+    return points
+
+
+def _random_points(doc: dict, source: str, seed: int) -> list:
+    """Each [[random]]'s n configurations: numbers uniform or log-uniform, drawn with
+    NumPy from the sweep's seed."""
     randoms = doc.get("random", [])
     if isinstance(randoms, dict):
         randoms = [randoms]
-    rng = np.random.default_rng(head.get("seed", 0))
+    rng = np.random.default_rng(seed)
+    points = []
     for g, spec in enumerate(randoms):
         n = spec.get("n")
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
@@ -188,29 +215,43 @@ def parse(text: str, source: str = "<string>") -> Sweep:
                         else lo + u * (hi - lo)).tolist()
         for i in range(n):
             points.append({k: float(np.float32(d[i])) for k, d in draws.items()})
-    configs = []
-    for cid, point in enumerate(points):
-        # The configuration first; then its own default params (a selection mode may
-        # have defaults of its own), the file's [params], and the point's numbers.
-        kw = dict(base_kw)
-        for k, v in point.items():
-            if k in _CONFIG_FIELDS:
-                _apply(kw, base_params, k, v, f"{source}: [[grid]] {k} = {v!r}")
-        try:
-            config = base_config.replace(**kw)
-        except (ValueError, TypeError) as err:
-            raise SweepError(f"{source}: configuration {point}: {err}") from None
-        params = default_params(config, env)
-        for k, v, where in overrides:
-            params = _apply({}, params, k, v, where)
-        for k, v in point.items():
-            if k not in _CONFIG_FIELDS:
-                params = _apply({}, params, k, v, f"{source}: [[grid]] {k} = {v!r}")
-        try:
-            validate_params(params, env=env)
-        except (ValueError, TypeError) as err:
-            raise SweepError(f"{source}: configuration {point}: {err}") from None
-        configs.append((cid, point, config, params))
+    return points
+
+
+def _configuration(point: dict, source: str, env, base):
+    """A point's (Config, Params): the configuration first; then its own default
+    params (a selection mode may have defaults of its own), the file's [params], and
+    the point's numbers; all checked."""
+    base_config, base_kw, base_params, overrides = base
+    kw = dict(base_kw)
+    for k, v in point.items():
+        if k in CONFIG_FIELDS:
+            _apply(kw, base_params, k, v, f"{source}: [[grid]] {k} = {v!r}")
+    try:
+        config = base_config.replace(**kw)
+    except (ValueError, TypeError) as err:
+        raise SweepError(f"{source}: configuration {point}: {err}") from None
+    params = default_params(config, env)
+    for k, v, where in overrides:
+        params = _apply({}, params, k, v, where)
+    for k, v in point.items():
+        if k not in CONFIG_FIELDS:
+            params = _apply({}, params, k, v, f"{source}: [[grid]] {k} = {v!r}")
+    try:
+        validate_params(params, env=env)
+    except (ValueError, TypeError) as err:
+        raise SweepError(f"{source}: configuration {point}: {err}") from None
+    return config, params
+
+
+def parse(text: str, source: str = "<string>") -> Sweep:
+    """Parses and checks a sweep file's text (no compilation)."""
+    doc = _document(text, source)
+    head, seeds, chunk, env = _head(doc, source)
+    base = _base(doc, source, env)
+    points = _grid_points(doc, source) + _random_points(doc, source, head.get("seed", 0))
+    configs = [(cid, point, *_configuration(point, source, env, base))
+               for cid, point in enumerate(points)]
     return Sweep(name=head.get("name", Path(source).stem), seeds=seeds, seed=head.get("seed", 0),
                  chunk=chunk, configs=configs, source=text, env=env)
 
@@ -242,7 +283,8 @@ def axes(sweep: Sweep):
     return sorted({k for _, point, _, _ in sweep.configs for k in point})
 
 
-def _stack_params(sweep: Sweep, learners):
+def stack_params(sweep: Sweep, learners):
+    """The params of ``learners`` ([(config_id, seed)]), stacked along a leading axis."""
     import jax
     by_id = {cid: params for cid, _, _, params in sweep.configs}
     leaves = [by_id[cid] for cid, _ in learners]
@@ -253,6 +295,47 @@ def _process():
     """(index, count) of this process in a multi-host run (jax.distributed)."""
     import jax
     return jax.process_index(), jax.process_count()
+
+
+def _open_folder(out: Path, sweep: Sweep, count: int):
+    """The results folder, holding this sweep's file (a different one is refused);
+    a single process clears temp files of a killed run (never a live process's)."""
+    (out / "chunks").mkdir(parents=True, exist_ok=True)
+    spec = out / "sweep.toml"
+    if spec.exists() and spec.read_text() != sweep.source:
+        raise SweepError(f"{out} holds a different sweep (sweep.toml differs); "
+                         "use a new folder")
+    if not spec.exists():
+        files.write_text(spec, sweep.source)
+    if count == 1:
+        for stale in [*out.glob(".*.*"), *(out / "chunks").glob(".*.*")]:
+            if stale.is_file():
+                stale.unlink()
+
+
+def _run_chunk(path, sweep: Sweep, learners, config, cols, points, trainer_chunk) -> int:
+    """Trains and tests one chunk of learners, writes its file; returns its steps.
+    Every chunk is padded to one shape: one compiled program per group."""
+    r = train(sweep.seed, config, stack_params(sweep, learners), len(learners),
+              env=sweep.env, learner_ids=[s for _, s in learners],
+              chunk_size=trainer_chunk, pad_to=trainer_chunk)
+    _, suc = evaluate(r, chunk_size=trainer_chunk)
+    tables.write_chunk(path, cols, points, learners, r.block_mean("payoff"),
+                       r.block_mean("success"), suc.all(axis=1))
+    return int(r.steps.sum())
+
+
+def _manifest(sweep: Sweep, work, count: int, started: float) -> dict:
+    import jax
+    import jaxlib
+    return {
+        "sweep": sweep.name, "env": env_spec(sweep.env),
+        "configs": len(sweep.configs), "seeds": sweep.seeds,
+        "chunks": len(work), "chunk": sweep.chunk, "fqjax": __version__,
+        "jax": jax.__version__, "jaxlib": jaxlib.__version__,
+        "device_kind": jax.local_devices()[0].device_kind,
+        "devices": len(jax.local_devices()), "processes": count,
+        "started": started}
 
 
 def run(sweep: Sweep, out, progress=None, process=None):
@@ -267,25 +350,11 @@ def run(sweep: Sweep, out, progress=None, process=None):
     each chunk (``live_steps`` 0 for a reused chunk).
     """
     import jax
-
-    from fqjax.env import spec as env_spec
-    from fqjax.studies import results
-    from fqjax.trainer import CHUNK_PER_DEVICE, evaluate, train
     index, count = _process() if process is None else process
     if not 0 <= index < count:
         raise SweepError(f"process index {index} is outside 0..{count - 1}")
     out = Path(out)
-    (out / "chunks").mkdir(parents=True, exist_ok=True)
-    spec = out / "sweep.toml"
-    if spec.exists() and spec.read_text() != sweep.source:
-        raise SweepError(f"{out} holds a different sweep (sweep.toml differs); "
-                         "use a new folder")
-    if not spec.exists():
-        io.write_text(spec, sweep.source)
-    if count == 1:      # temp files of a killed run (never those of a live process)
-        for stale in [*out.glob(".*.*"), *(out / "chunks").glob(".*.*")]:
-            if stale.is_file():
-                stale.unlink()
+    _open_folder(out, sweep, count)
     started = time.time()
     work = units(sweep)
     trainer_chunk = min(sweep.chunk, CHUNK_PER_DEVICE * len(jax.local_devices()))
@@ -294,33 +363,14 @@ def run(sweep: Sweep, out, progress=None, process=None):
     for n, (g, c, learners, config) in enumerate(work):
         if n % count != index:
             continue
-        path = results.chunk_path(out, g, c)
-        steps = 0
-        if not path.exists():
-            # Every chunk padded to one shape: one compiled program per group.
-            r = train(sweep.seed, config, _stack_params(sweep, learners), len(learners),
-                      env=sweep.env, learner_ids=[s for _, s in learners],
-                      chunk_size=trainer_chunk, pad_to=trainer_chunk)
-            _, suc = evaluate(r, chunk_size=trainer_chunk)
-            results.write_chunk(path, cols, points, learners, r.block_mean("payoff"),
-                                r.block_mean("success"), suc.all(axis=1))
-            steps = int(r.steps.sum())
+        path = tables.chunk_path(out, g, c)
+        steps = 0 if path.exists() else _run_chunk(path, sweep, learners, config, cols,
+                                                   points, trainer_chunk)
         if progress is not None:
             progress(n + 1, len(work), len(learners), steps)
-    missing = [results.chunk_path(out, g, c) for g, c, _, _ in work
-               if not results.chunk_path(out, g, c).exists()]
-    if missing:
+    if any(not tables.chunk_path(out, g, c).exists() for g, c, _, _ in work):
         return None          # other processes still run those chunks
-    import jaxlib
-    manifest = {
-        "sweep": sweep.name, "env": env_spec(sweep.env),
-        "configs": len(sweep.configs), "seeds": sweep.seeds,
-        "chunks": len(work), "chunk": sweep.chunk, "fqjax": __import__("fqjax").__version__,
-        "jax": jax.__version__, "jaxlib": jaxlib.__version__,
-        "device_kind": jax.local_devices()[0].device_kind,
-        "devices": len(jax.local_devices()), "processes": count,
-        "started": started}
-    return results.merge(out, sweep, work, cols, manifest)
+    return tables.merge(out, sweep, work, cols, _manifest(sweep, work, count, started))
 
 
 def sweep(file, out, progress=None):

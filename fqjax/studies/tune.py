@@ -60,9 +60,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fqjax import io
-from fqjax.studies import claims
-from fqjax.studies.sweeps import SweepError
+from fqjax import files
+from fqjax.env.registry import make_env
+from fqjax.population.evaluate import evaluate
+from fqjax.population.layout import CHUNK_PER_DEVICE
+from fqjax.population.train import train
+from fqjax.studies import claims, sweeps, tables
+from fqjax.studies.sweeps import CONFIG_FIELDS, PARAM_FIELDS, SweepError
 
 _TUNE_KEYS = {"env": str, "name": str, "seeds": int, "seed": int, "trials": int, "batch": int,
               "chunk": int, "objective": (str, dict), "sampler": str, "pruner": str,
@@ -142,11 +146,10 @@ def _toml(v, where):
 def sweep_text(spec: Tune, name: str, seeds: int, seed: int, points=(), merge=None) -> str:
     """A sweep file of ``spec``'s base: one ``[[grid]]`` per point (``points``), or
     the base with ``merge``'s values set (a single configuration)."""
-    from fqjax.studies.sweeps import _CONFIG_FIELDS
     config, params = dict(spec.config), dict(spec.params)
     env = dict(params.pop("env", {}) if isinstance(params.get("env"), dict) else {})
     for k, v in (merge or {}).items():
-        if k in _CONFIG_FIELDS:
+        if k in CONFIG_FIELDS:
             config[k] = v
         elif k.startswith("env."):
             env[k[4:]] = v
@@ -165,19 +168,18 @@ def sweep_text(spec: Tune, name: str, seeds: int, seed: int, points=(), merge=No
 
 
 def _parse_search(search, source, env_fields, base_keys):
-    from fqjax.studies.sweeps import _CONFIG_FIELDS, _PARAM_FIELDS
     if not isinstance(search, dict) or not search:
         raise TuneError(f"{source}: [search] must name at least one key to search")
     out = {}
     for key, v in search.items():
         where = f"{source}: [search] {key}"
-        if key in _CONFIG_FIELDS:
+        if key in CONFIG_FIELDS:
             if key in _FIXED:
                 raise TuneError(f"{where}: Config.{key} cannot be searched (set it in [config])")
             if not isinstance(v, list):
                 raise TuneError(f"{where} is a Config field (static structure): give a list "
                                 f"of values, got {v!r}")
-        elif key not in _PARAM_FIELDS and not (key.startswith("env.") and key[4:] in env_fields):
+        elif key not in PARAM_FIELDS and not (key.startswith("env.") and key[4:] in env_fields):
             raise TuneError(f"{where}: unknown key {key!r} (Config fields, Params fields, "
                             f"or env.NAME with NAME one of {sorted(env_fields)})")
         if key in base_keys:
@@ -233,9 +235,7 @@ def _kwargs(doc, table, source):
     return dict(kw)
 
 
-def parse(text: str, source: str = "<string>") -> Tune:
-    """Parses and checks a tune file's text: every key, type, range and searched
-    value, the sampler and the pruner (no compilation)."""
+def _document(text: str, source: str) -> dict:
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -244,6 +244,11 @@ def parse(text: str, source: str = "<string>") -> Tune:
     if unknown:
         raise TuneError(f"{source}: unknown table(s) {sorted(unknown)}; use [tune], [config], "
                         "[params], [search], [sampler], [pruner]")
+    return doc
+
+
+def _head(doc: dict, source: str) -> dict:
+    """The [tune] table: every key's type and range checked."""
     head = doc.get("tune", {})
     for k, v in head.items():
         if k not in _TUNE_KEYS:
@@ -265,34 +270,45 @@ def parse(text: str, source: str = "<string>") -> Tune:
     if get("top", 4) > get("trials", 64):
         raise TuneError(f"{source}: [tune] top = {get('top', 4)} is more than trials = "
                         f"{get('trials', 64)}")
-    sampler, pruner = get("sampler", "tpe"), get("pruner", "none")
-    if sampler not in SAMPLERS:
+    if get("sampler", "tpe") not in SAMPLERS:
         raise TuneError(f"{source}: [tune] sampler must be one of {sorted(SAMPLERS)}, "
-                        f"got {sampler!r}")
-    if pruner not in PRUNERS:
+                        f"got {get('sampler', 'tpe')!r}")
+    if get("pruner", "none") not in PRUNERS:
         raise TuneError(f"{source}: [tune] pruner must be one of {sorted(PRUNERS)}, "
-                        f"got {pruner!r}")
-    env_name = get("env", "chase_ball")
+                        f"got {get('pruner', 'none')!r}")
+    return head
+
+
+def _spec(doc: dict, head: dict, text: str, source: str) -> Tune:
+    """The Tune of a checked head (its search still empty)."""
+    get = lambda k, d: head.get(k, d)  # noqa: E731
+    env_name, seed = get("env", "chase_ball"), get("seed", 0)
     try:
-        from fqjax.env import make_env
         env = make_env(env_name)
     except (ValueError, TypeError) as err:
         raise TuneError(f"{source}: [tune] env: {err}") from None
-    config = doc.get("config", {})
-    params = doc.get("params", {})
+    config, params = doc.get("config", {}), doc.get("params", {})
     if not isinstance(config, dict) or not isinstance(params, dict):
         raise TuneError(f"{source}: [config] and [params] must be tables")
-    spec = Tune(name=get("name", Path(source).stem), source=text, path=source,
+    return Tune(name=get("name", Path(source).stem), source=text, path=source,
                 env_name=env_name, env=env, seed=seed, seeds=get("seeds", 8),
                 trials=get("trials", 64), batch=get("batch", 16), chunk=get("chunk", 2048),
                 objective=_parse_objective(get("objective", "test_all"), source),
-                sampler=sampler, sampler_kw=_kwargs(doc, "sampler", source), pruner=pruner,
-                pruner_kw=_kwargs(doc, "pruner", source), top=get("top", 4),
-                confirm=get("confirm", 256), confirm_seed=get("confirm_seed", (seed + 1) % 2 ** 32),
+                sampler=get("sampler", "tpe"), sampler_kw=_kwargs(doc, "sampler", source),
+                pruner=get("pruner", "none"), pruner_kw=_kwargs(doc, "pruner", source),
+                top=get("top", 4), confirm=get("confirm", 256),
+                confirm_seed=get("confirm_seed", (seed + 1) % 2 ** 32),
                 search={}, config=config, params=params, blocks=0)
-    from fqjax.studies import sweeps
+
+
+def parse(text: str, source: str = "<string>") -> Tune:
+    """Parses and checks a tune file's text: every key, type, range and searched
+    value, the sampler and the pruner (no compilation)."""
+    doc = _document(text, source)
+    spec = _spec(doc, _head(doc, source), text, source)
+    config, params = spec.config, spec.params
     try:
-        base = sweeps.parse(sweep_text(spec, spec.name, 1, seed), source)
+        base = sweeps.parse(sweep_text(spec, spec.name, 1, spec.seed), source)
     except SweepError as err:
         raise TuneError(str(err)) from None
     _, _, base_config, base_params = base.configs[0]
@@ -308,7 +324,7 @@ def parse(text: str, source: str = "<string>") -> Tune:
     for key, d in spec.search.items():
         probes += [{key: v} for v in d.get("choices", [d.get("low"), d.get("high")])]
     try:
-        sweeps.parse(sweep_text(spec, spec.name, 1, seed, probes), f"{source}: [search]")
+        sweeps.parse(sweep_text(spec, spec.name, 1, spec.seed, probes), f"{source}: [search]")
     except SweepError as err:
         raise TuneError(str(err)) from None
     make_sampler(spec, 0)
@@ -380,14 +396,69 @@ class _AllPruned(Exception):
         self.block = block
 
 
+def _reporter(spec: Tune, config, run, rows, trials_of, pruning: bool):
+    """(callback for train, curves, pruned): after each block, every configuration of
+    the run reports its per-block value to its Optuna trials; a configuration the
+    pruner stops is marked, and once every one is, the run stops (``_AllPruned``)."""
+    curve, pruned = {cid: [] for cid in run}, {}
+
+    def block_done(block, bo):
+        for cid in run:
+            if cid in pruned:
+                continue
+            terms = {"payoff": float(bo.payoff[rows[cid]].mean()),
+                     "success": float(bo.success[rows[cid]].mean())}
+            v = float(sum(w * terms[_BLOCK_TERM[k]] for k, w in spec.objective.items()))
+            curve[cid].append(v)
+            if pruning:
+                for trial in trials_of[cid]:
+                    trial.report(v, block)
+                if any(trial.should_prune() for trial in trials_of[cid]):
+                    pruned[cid] = block
+        if len(pruned) == len(run) and block < config.blocks - 1:
+            raise _AllPruned(block)
+    return block_done, curve, pruned
+
+
+def _run(spec: Tune, sw, config, run, trials_of, pruning: bool, trainer_chunk, pad) -> dict:
+    """One population run of the configurations ``run`` (config ids of ``sw``) x the
+    seeds; returns {config id: result}."""
+    learners = [(cid, s) for cid in run for s in range(spec.seeds)]
+    rows = {cid: slice(j * spec.seeds, (j + 1) * spec.seeds) for j, cid in enumerate(run)}
+    block_done, curve, pruned = _reporter(spec, config, run, rows, trials_of, pruning)
+    try:
+        r = train(spec.seed, config, sweeps.stack_params(sw, learners), len(learners),
+                  env=sw.env, learner_ids=[s for _, s in learners],
+                  chunk_size=trainer_chunk, pad_to=pad, callback=block_done)
+    except _AllPruned as stop:
+        r, blocks_run = None, stop.block + 1
+    else:
+        blocks_run = config.blocks
+        _, suc = evaluate(r, chunk_size=trainer_chunk)
+        both = suc.all(axis=1)
+        pay, sr = r.block_mean("payoff")[:, -1], r.block_mean("success")[:, -1]
+    out = {}
+    for cid in run:
+        res = {"blocks_run": blocks_run}
+        if cid in pruned:
+            res["pruned_at"] = pruned[cid] + 1
+            res["curve"] = curve[cid]
+        else:
+            seeds_of = rows[cid]
+            terms = {"test_all": float(both[seeds_of].mean()),
+                     "final_payoff": float(pay[seeds_of].mean()),
+                     "final_success": float(sr[seeds_of].mean())}
+            res.update(terms, curve=curve[cid], value=_value(spec, terms))
+        out[cid] = res
+    return out
+
+
 def evaluate_batch(spec: Tune, entries, pruning: bool):
     """Trains the configurations of ``entries`` ([(optuna.Trial, k, point)]);
     returns {k: result}: the per-block values, blocks run and, unless pruned (then
     ``pruned_at``, a block number), the final metrics and the objective ``value``."""
     import jax
 
-    from fqjax.studies import sweeps
-    from fqjax.trainer import CHUNK_PER_DEVICE, evaluate, train
     points = []
     for _, _, p in entries:
         if p not in points:
@@ -405,52 +476,8 @@ def evaluate_batch(spec: Tune, entries, pruning: bool):
     out = {}
     for config, cids in groups.items():
         for i in range(0, len(cids), per_run):
-            run = cids[i:i + per_run]
-            learners = [(cid, s) for cid in run for s in range(spec.seeds)]
-            rows = {cid: slice(j * spec.seeds, (j + 1) * spec.seeds) for j, cid in enumerate(run)}
-            curve = {cid: [] for cid in run}
-            pruned = {}
-
-            def block_done(block, bo, run=run, rows=rows, curve=curve, pruned=pruned,
-                           config=config):
-                for cid in run:
-                    if cid in pruned:
-                        continue
-                    terms = {"payoff": float(bo.payoff[rows[cid]].mean()),
-                             "success": float(bo.success[rows[cid]].mean())}
-                    v = float(sum(w * terms[_BLOCK_TERM[k]] for k, w in spec.objective.items()))
-                    curve[cid].append(v)
-                    if pruning:
-                        for trial in trials_of[cid]:
-                            trial.report(v, block)
-                        if any(trial.should_prune() for trial in trials_of[cid]):
-                            pruned[cid] = block
-                if len(pruned) == len(run) and block < config.blocks - 1:
-                    raise _AllPruned(block)
-
-            try:
-                r = train(spec.seed, config, sweeps._stack_params(sw, learners), len(learners),
-                          env=sw.env, learner_ids=[s for _, s in learners],
-                          chunk_size=trainer_chunk, pad_to=pad, callback=block_done)
-            except _AllPruned as stop:
-                r, blocks_run = None, stop.block + 1
-            else:
-                blocks_run = config.blocks
-                _, suc = evaluate(r, chunk_size=trainer_chunk)
-                both = suc.all(axis=1)
-                pay, sr = r.block_mean("payoff")[:, -1], r.block_mean("success")[:, -1]
-            for cid in run:
-                res = {"blocks_run": blocks_run}
-                if cid in pruned:
-                    res["pruned_at"] = pruned[cid] + 1
-                    res["curve"] = curve[cid]
-                else:
-                    sl = rows[cid]
-                    terms = {"test_all": float(both[sl].mean()),
-                             "final_payoff": float(pay[sl].mean()),
-                             "final_success": float(sr[sl].mean())}
-                    res.update(terms, curve=curve[cid], value=_value(spec, terms))
-                out[cid] = res
+            out.update(_run(spec, sw, config, cids[i:i + per_run], trials_of, pruning,
+                            trainer_chunk, pad))
     return {k: out[points.index(p)] for _, k, p in entries}
 
 
@@ -518,6 +545,64 @@ def _finished(spec: Tune, study):
     return by_k
 
 
+def _check_folder(spec: Tune, out: Path):
+    guard = out / "tune.toml"
+    if guard.exists() and guard.read_text() != spec.source:
+        raise TuneError(f"{out} holds a different search (tune.toml differs from "
+                        f"{spec.path}); use a new folder")
+
+
+def _tell(study, entries, results, log):
+    """Each configuration's result to its Optuna trial (pruned, or its value)."""
+    from optuna.exceptions import UpdateFinishedTrialError
+    from optuna.trial import TrialState
+    for trial, k, _ in entries:
+        res = results[k]
+        try:
+            trial.set_user_attr(RESULT, res)
+            if "pruned_at" in res:
+                study.tell(trial, state=TrialState.PRUNED)
+            else:
+                study.tell(trial, res["value"])
+        except UpdateFinishedTrialError:    # taken for gone (a stalled heartbeat)
+            log(f"trial {trial.number} (configuration {k}) was failed by another "
+                "process meanwhile; its queued copy counts instead")
+
+
+def _log_batch(spec: Tune, study, entries, results, seconds, log):
+    from optuna.trial import TrialState
+    done = _finished(spec, study)
+    best = max((t for t in done.values() if t.state == TrialState.COMPLETE),
+               key=lambda t: (t.value, -t.user_attrs[claims.K]), default=None)
+    ks = sorted(k for _, k, _ in entries)
+    log(f"batch {ks[0] // spec.batch + 1}/{math.ceil(spec.trials / spec.batch)}: "
+        f"configurations {', '.join(map(str, ks))}: "
+        f"{sum('pruned_at' in results[k] for k in ks)} pruned, "
+        f"{seconds:.1f} s; {len(done)}/{spec.trials} told"
+        + (f", best {best.value:.4f} (configuration {best.user_attrs[claims.K]})"
+           if best else ""))
+
+
+def _search(spec: Tune, study, owner, embedded: bool, heartbeat, log):
+    """Claims batches of configurations until none is left, runs and tells each."""
+    import time
+    dists = distributions(spec)
+    pruning = spec.pruner != "none"
+    while True:
+        got = claims.claim(study, owner, dists, lambda s: make_sampler(spec, s), spec.seed,
+                           spec.trials, spec.batch, embedded,
+                           on_trial=heartbeat.add if heartbeat else None)
+        if not got:
+            return
+        t0 = time.perf_counter()
+        entries = [(t, k, point_of(spec, t.params)) for t, k in got]
+        results = evaluate_batch(spec, entries, pruning)
+        _tell(study, entries, results, log)
+        if heartbeat:
+            heartbeat.clear()
+        _log_batch(spec, study, entries, results, time.perf_counter() - t0, log)
+
+
 def run(spec: Tune, out, storage: str | None = None, log=None):
     """Runs (or resumes, or joins) the search of ``spec`` into folder ``out``; returns
     the summary (``out/summary.json``), or None when configurations are still
@@ -526,70 +611,27 @@ def run(spec: Tune, out, storage: str | None = None, log=None):
     ``storage``: an Optuna RDB URL (``postgresql://...``) shared by the processes of
     several hosts; default ``out/study.db`` (SQLite). ``log(line)`` gets progress.
     """
-    import time
-    optuna = _optuna()
-    from optuna.trial import TrialState
-    finished_elsewhere = optuna.exceptions.UpdateFinishedTrialError
+    _optuna()
     log = log or (lambda line: None)
     out = Path(out)
-    guard = out / "tune.toml"
-    if guard.exists() and guard.read_text() != spec.source:    # before touching anything
-        raise TuneError(f"{out} holds a different search (tune.toml differs from "
-                        f"{spec.path}); use a new folder")
+    _check_folder(spec, out)          # before touching anything
     out.mkdir(parents=True, exist_ok=True)
     owner = claims.Owner(out)
     heartbeat = None
     try:
         with _quiet():
             with owner.claim_lock():
-                if guard.exists() and guard.read_text() != spec.source:
-                    raise TuneError(f"{out} holds a different search (tune.toml differs from "
-                                    f"{spec.path}); use a new folder")
-                if not guard.exists():
-                    io.write_text(guard, spec.source)
+                _check_folder(spec, out)
+                if not (out / "tune.toml").exists():
+                    files.write_text(out / "tune.toml", spec.source)
                 study, embedded, where = open_study(spec, out, storage)
             if not embedded:
                 heartbeat = claims.Heartbeat(study._storage)
-            dists = distributions(spec)
-            pruning = spec.pruner != "none"
-            n_batches = math.ceil(spec.trials / spec.batch)
-            while True:
-                got = claims.claim(study, owner, dists, lambda s: make_sampler(spec, s), spec.seed,
-                                   spec.trials, spec.batch, embedded,
-                                   on_trial=heartbeat.add if heartbeat else None)
-                if not got:
-                    break
-                t0 = time.perf_counter()
-                entries = [(t, k, point_of(spec, t.params)) for t, k in got]
-                results = evaluate_batch(spec, entries, pruning)
-                for trial, k, _ in entries:
-                    res = results[k]
-                    try:
-                        trial.set_user_attr(RESULT, res)
-                        if "pruned_at" in res:
-                            study.tell(trial, state=TrialState.PRUNED)
-                        else:
-                            study.tell(trial, res["value"])
-                    except finished_elsewhere:    # taken for gone (a stalled heartbeat)
-                        log(f"trial {trial.number} (configuration {k}) was failed by another "
-                            "process meanwhile; its queued copy counts instead")
-                if heartbeat:
-                    heartbeat.clear()
-                done = _finished(spec, study)
-                best = max((t for t in done.values() if t.state == TrialState.COMPLETE),
-                           key=lambda t: (t.value, -t.user_attrs[claims.K]), default=None)
-                ks = sorted(k for _, k, _ in entries)
-                log(f"batch {ks[0] // spec.batch + 1}/{n_batches}: configurations "
-                    f"{', '.join(map(str, ks))}: "
-                    f"{sum('pruned_at' in results[k] for k in ks)} pruned, "
-                    f"{time.perf_counter() - t0:.1f} s; {len(done)}/{spec.trials} told"
-                    + (f", best {best.value:.4f} (configuration {best.user_attrs[claims.K]})"
-                       if best else ""))
+            _search(spec, study, owner, embedded, heartbeat, log)
             done = _finished(spec, study)
             if len(done) < spec.trials:
-                running = spec.trials - len(done)
-                log(f"{running} configuration(s) still run in other processes; the last "
-                    "process to finish writes the outputs (or run this again later)")
+                log(f"{spec.trials - len(done)} configuration(s) still run in other processes; "
+                    "the last process to finish writes the outputs (or run this again later)")
                 return None
             with owner.claim_lock():
                 return _outputs(spec, out, study, done, where, log)
@@ -635,9 +677,8 @@ def set_args(spec: Tune, point: dict) -> str:
 def _outputs(spec: Tune, out: Path, study, done, where, log):
     from optuna.trial import TrialState
 
-    from fqjax.studies import results, sweeps
     header, rows = _table(spec, done)
-    io.write_csv(out / "trials.csv", header, rows)
+    files.write_csv(out / "trials.csv", header, rows)
     complete = sorted((t for t in done.values() if t.state == TrialState.COMPLETE),
                       key=lambda t: (-t.value, t.user_attrs[claims.K]))
     top = []
@@ -664,7 +705,7 @@ def _outputs(spec: Tune, out: Path, study, done, where, log):
         log(f"confirm: the best {len(top)} on {spec.confirm} fresh seeds (root key "
             f"{spec.confirm_seed}) -> {out / 'confirm'}/")
         sweeps.run(cspec, out / "confirm", process=(0, 1))
-        learners = results.read_results(out / "confirm", "learners")
+        learners = tables.read_results(out / "confirm", "learners")
         table = {int(r["config_id"]): r for r in _csv(out / "confirm" / "summary.csv")}
         for cid, (k, p, v) in enumerate(top):
             sel = learners["config_id"] == cid
@@ -679,13 +720,13 @@ def _outputs(spec: Tune, out: Path, study, done, where, log):
                 "final_payoff_ci95": [float(row["final_payoff_lo"]),
                                       float(row["final_payoff_hi"])]})
         best = max(summary["confirm"], key=lambda c: (c["confirm_value"], -c["rank"]))
-        io.write_text(out / "best.toml", sweep_text(spec, f"{spec.name}-best", spec.confirm,
+        files.write_text(out / "best.toml", sweep_text(spec, f"{spec.name}-best", spec.confirm,
                                                     spec.confirm_seed, merge=best["point"]))
-        io.write_text(out / "best_set.txt", set_args(spec, best["point"]) + "\n")
+        files.write_text(out / "best_set.txt", set_args(spec, best["point"]) + "\n")
         summary["best"] = {**best, "set": set_args(spec, best["point"]),
                            "files": ["best.toml", "best_set.txt"]}
     summary["plots"] = _plots(out, study)
-    io.write_json(out / "summary.json", summary)
+    files.write_json(out / "summary.json", summary)
     log(format_summary(summary))
     return summary
 
@@ -714,7 +755,7 @@ def _plots(out: Path, study) -> dict:
             fig = ax.figure if hasattr(ax, "figure") else ax.flat[0].figure
             fig.set_size_inches(8, 5)
             fig.tight_layout()
-            with io.atomic_path(out / name) as tmp:
+            with files.atomic_path(out / name) as tmp:
                 fig.savefig(tmp, dpi=110, format="png")
             plt.close(fig)
             done[name] = "written"
@@ -746,22 +787,3 @@ def tune(file, out, storage: str | None = None, log=None):
     configurations. See :func:`run`."""
     spec = file if isinstance(file, Tune) else load(file)
     return run(spec, out, storage, log)
-
-
-def report_data(folder: Path, retrain: bool = True) -> dict:
-    """The data of ``fqjax report DIR`` for a finished search: the confirm stage's
-    page (curves, table, representative FCSs) with the search's table on top."""
-    from fqjax.report import _num, _sweep_data
-    folder = Path(folder)
-    data = _sweep_data(folder / "confirm", retrain)
-    s = json.loads((folder / "summary.json").read_text())
-    data["kind"] = "tune"
-    data["title"] = (f"fqjax tune: {s['name']}, {s['trials']} configurations searched "
-                     f"({s['sampler']}, pruner {s['pruner']}), the best "
-                     f"{len(s['confirm'])} re-tested")
-    data["meta"]["command"] = f"fqjax tune {folder}/tune.toml --out {folder}"
-    data["meta"]["sweep"] = (folder / "tune.toml").read_text()
-    rows = [{k: _num(v) for k, v in r.items()} for r in _csv(folder / "trials.csv")]
-    data["search"] = {"rows": rows, "cols": list(rows[0]) if rows else [],
-                      "best": (s.get("best") or {}).get("k")}
-    return data

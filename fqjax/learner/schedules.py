@@ -5,6 +5,8 @@ mutation in paper / xcs) is scaled in trial t by a factor that goes from 1 at th
 first trial to ``params.explore_final`` at the first trial of the last block
 (linearly, or along a half cosine), and stays there: with ``explore_final = 0`` the
 last block's FCSs are the greedy ones. ``explore="constant"`` keeps the factor 1.
+(With one block there is no decay to speak of: trial 0 runs at the full rate and
+every later trial at ``explore_final``.)
 """
 from __future__ import annotations
 

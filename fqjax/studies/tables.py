@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fqjax import io
+from fqjax import files
 
 FIXED = ("seed", "block", "payoff", "success", "test_all")
 _TABLES = ("results", "learners", "curves", "summary")
@@ -53,13 +53,13 @@ def write_chunk(path, cols, points, learners, pay_b, suc_b, both):
     """Writes one work unit's rows (learner-major, blocks in order), atomically."""
     lines = [",".join(_header(cols))]
     for i, (cid, s) in enumerate(learners):
-        values = ",".join(io._fmt(points[cid].get(a, "")) for a in cols)
+        values = ",".join(files.fmt(points[cid].get(a, "")) for a in cols)
         prefix = f"{cid},{values}," if cols else f"{cid},"
         for b in range(pay_b.shape[1]):
-            lines.append(f"{prefix}{s},{b + 1},{io._fmt(float(pay_b[i, b]))},"
-                         f"{io._fmt(float(suc_b[i, b]))},{int(both[i])}")
+            lines.append(f"{prefix}{s},{b + 1},{files.fmt(float(pay_b[i, b]))},"
+                         f"{files.fmt(float(suc_b[i, b]))},{int(both[i])}")
     body = "\n".join(lines) + "\n"
-    io.write_text(path, body + _trailer(body, len(lines) - 1))
+    files.write_text(path, body + _trailer(body, len(lines) - 1))
 
 
 def read_chunk(path, cols, rows: int):
@@ -86,7 +86,7 @@ def merge(out, sweep, work, cols, manifest):
     n_cols = len(_header(cols))
     k_pay, k_suc, k_both = n_cols - 3, n_cols - 2, n_cols - 1
     per = {}                                        # cid -> lists of arrays
-    with io.atomic_open(out / "results.csv") as f:
+    with files.atomic_open(out / "results.csv") as f:
         f.write(",".join(_header(cols)) + "\n")
         for g, c, learners, config in work:
             rows = len(learners) * config.blocks
@@ -113,7 +113,7 @@ def merge(out, sweep, work, cols, manifest):
     _curves_table(out, cols, points, per)
     _summary_table(out, cols, points, per)
     _parquet(out, cols, points)
-    io.write_json(out / "manifest.json", {**manifest, "finished": time.time(),
+    files.write_json(out / "manifest.json", {**manifest, "finished": time.time(),
                                           "tables": [f"{t}.csv" for t in _TABLES]})
     return out / "results.csv"
 
@@ -128,7 +128,7 @@ def _learners_table(out, cols, points, per):
         for i, s in enumerate(e["seed"]):
             rows.append([cid, *_values(points, cid, cols), int(s), float(e["pay"][i, -1]),
                          float(e["suc"][i, -1]), int(e["both"][i])])
-    io.write_csv(out / "learners.csv", ["config_id", *cols, "seed", "final_payoff",
+    files.write_csv(out / "learners.csv", ["config_id", *cols, "seed", "final_payoff",
                                         "final_success", "test_all"], rows)
 
 
@@ -140,7 +140,7 @@ def _curves_table(out, cols, points, per):
         for b in range(e["pay"].shape[1]):
             rows.append([cid, *_values(points, cid, cols), b + 1, len(e["seed"]),
                          *(float(x[b]) for x in pay), *(float(x[b]) for x in suc)])
-    io.write_csv(out / "curves.csv", ["config_id", *cols, "block", "learners", "payoff",
+    files.write_csv(out / "curves.csv", ["config_id", *cols, "block", "learners", "payoff",
                                       "payoff_lo", "payoff_hi", "success", "success_lo",
                                       "success_hi"], rows)
 
@@ -156,7 +156,7 @@ def _summary_table(out, cols, points, per):
         rate, rlo, rhi = wilson_ci(int(e["both"].sum()), len(x))
         rows.append([cid, *_values(points, cid, cols), len(x), float(mean), float(lo), float(hi),
                      float(trim_mean(x, 0.25)), rate, rlo, rhi])
-    io.write_csv(out / "summary.csv",
+    files.write_csv(out / "summary.csv",
                  ["config_id", *cols, "learners", "final_payoff", "final_payoff_lo",
                   "final_payoff_hi", "final_payoff_iqm", "p_success_all", "p_lo", "p_hi"],
                  rows)
@@ -190,7 +190,7 @@ def _parquet(out, cols, points):
             convert_options=pcsv.ConvertOptions(
                 column_types=types, true_values=["True"], false_values=["False"],
                 null_values=[""], strings_can_be_null=True))
-        with io.atomic_path(out / f"{name}.parquet") as tmp:
+        with files.atomic_path(out / f"{name}.parquet") as tmp:
             with pq.ParquetWriter(tmp, reader.schema) as writer:
                 for batch in reader:
                     writer.write_batch(batch)

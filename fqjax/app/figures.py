@@ -1,4 +1,5 @@
-"""Figures: the learning curve (the paper's Fig. 5) and test trajectories (Fig. 6).
+"""Figures of one run: the learning curve (the paper's Fig. 5), test trajectories
+(Fig. 6), partitions, the policy map and observation traces.
 
 Needs matplotlib (``pip install 'fqjax[plot]'``); host-side only.
 """
@@ -6,22 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fqjax.io import atomic_path
-
-
-def _pyplot():
-    try:
-        import matplotlib
-    except ImportError as err:  # pragma: no cover - depends on the install
-        raise ImportError("plots need matplotlib: pip install 'fqjax[plot]'") from err
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def _save(fig, path, fmt: str = "png"):
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=fmt)
+from fqjax.plotting import input_span, pyplot, save
 
 
 def learning_curve(path, trial_stats, block_stats, trials_per_block: int, title: str = ""):
@@ -29,7 +15,7 @@ def learning_curve(path, trial_stats, block_stats, trials_per_block: int, title:
 
     ``trial_stats`` and ``block_stats`` are (mean, low, high) arrays.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     t = np.arange(1, len(trial_stats[0]) + 1)
     ax.plot(t, trial_stats[0], lw=0.8, color="tab:blue", label="per trial")
@@ -41,7 +27,7 @@ def learning_curve(path, trial_stats, block_stats, trials_per_block: int, title:
     ax.set(xlabel="trial", ylabel="normalised payoff", ylim=(0, 1), title=title)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left")
-    _save(fig, path)
+    save(fig, path)
     plt.close(fig)
 
 
@@ -50,7 +36,7 @@ def trajectories(path, rollouts, env_params, labels, title: str = ""):
 
     ``rollouts``: a list of :class:`fqjax.Rollout` (NumPy) to draw.
     """
-    plt = _pyplot()
+    plt = pyplot()
     p = env_params
     fig, ax = plt.subplots(figsize=(7.5, 5))
     ax.add_patch(plt.Rectangle((0, 0), float(p.field_width), float(p.field_height),
@@ -72,13 +58,13 @@ def trajectories(path, rollouts, env_params, labels, title: str = ""):
     ax.set(xlim=(-5, float(p.field_width) + 5), ylim=(-5, float(p.field_height) + 5),
            aspect="equal", xlabel="x (cm)", ylabel="y (cm)", title=title)
     ax.legend(loc="lower right", fontsize=8)
-    _save(fig, path)
+    save(fig, path)
     plt.close(fig)
 
 
 def block_curves(path, curves, title: str = "", ylabel: str = "normalised payoff"):
     """Per-block curves with 95% bands: ``curves`` maps a label to (mean, low, high)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for label, (mean, lo, hi) in curves.items():
         b = np.arange(1, len(mean) + 1)
@@ -88,14 +74,14 @@ def block_curves(path, curves, title: str = "", ylabel: str = "normalised payoff
     ax.set(xlabel="block (10 trials)", ylabel=ylabel, ylim=(0, 1), title=title)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
-    _save(fig, path)
+    save(fig, path)
     plt.close(fig)
 
 
 def membership_functions(path, fcs, title: str = "fuzzy partitions"):
     """Each input's membership functions (a :class:`fqjax.deploy.FCS`)."""
     from fqjax.portable import deploy
-    plt = _pyplot()
+    plt = pyplot()
     n = len(fcs.centers)
     fig, axes = plt.subplots(1, n, figsize=(3.7 * n, 3), squeeze=False)
     for i, (ax, c) in enumerate(zip(axes[0], fcs.centers)):
@@ -115,20 +101,8 @@ def membership_functions(path, fcs, title: str = "fuzzy partitions"):
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     fig.suptitle(title)
-    _save(fig, path)
+    save(fig, path)
     plt.close(fig)
-
-
-def input_span(fcs, i):
-    """The range an input is drawn over in a policy map: chase-ball's distance 0-200
-    cm, any angle -90..90 deg, otherwise the outer centres widened by a quarter."""
-    if fcs.inputs[i] == "distance":
-        return 0.0, 200.0
-    if fcs.inputs[i].endswith("angle"):
-        return -np.pi / 2, np.pi / 2
-    c = np.asarray(fcs.centers[i], np.float64)
-    pad = 0.25 * (c[-1] - c[0])
-    return c[0] - pad, c[-1] + pad
 
 
 def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
@@ -139,7 +113,7 @@ def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
     from matplotlib.colors import ListedColormap
 
     from fqjax.portable import deploy
-    plt = _pyplot()
+    plt = pyplot()
     ctrl = deploy.Controller(fcs)
     c = [np.asarray(x, np.float64) for x in fcs.centers]
     mid = [x[len(x) // 2] for x in c]
@@ -152,7 +126,7 @@ def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
         fig, ax = plt.subplots(figsize=(7, 2))
         ax.pcolormesh(xs, [0, 1], cmd[None], cmap="tab10", vmin=-0.5, vmax=9.5, shading="auto")
         ax.set(xlabel=fcs.inputs[0], yticks=[], title=title)
-        _save(fig, path)
+        save(fig, path)
         plt.close(fig)
         return
     gx = np.linspace(*span(0), 161)
@@ -181,13 +155,13 @@ def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
     fig.legend(handles, fcs.commands, loc="lower center", ncol=min(k, 6), fontsize=7)
     fig.suptitle(title)
     fig.subplots_adjust(bottom=0.25)
-    _save(fig, path)
+    save(fig, path)
     plt.close(fig)
 
 
 def observation_traces(path, rollouts, names, labels, title: str = ""):
     """Each input of the learner over the test runs' steps (for envs without a drawing)."""
-    plt = _pyplot()
+    plt = pyplot()
     n = len(names)
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.6 * n + 0.6), sharex=True, squeeze=False)
     for r, label in zip(rollouts, labels):
@@ -202,5 +176,5 @@ def observation_traces(path, rollouts, names, labels, title: str = ""):
     axes[-1][0].set_xlabel("step")
     axes[0][0].legend(fontsize=7, loc="upper right")
     fig.suptitle(title)
-    _save(fig, path)
+    save(fig, path)
     plt.close(fig)

@@ -1,8 +1,10 @@
 """Greedy test of an FCS (the paper's Fig. 6): fixed winners, no learning.
 
-``play`` runs one FCS from one start state (written for one learner); ``rollout``
-is its user-facing form. :func:`fqjax.evaluate` (in :mod:`fqjax.trainer`) runs the
-test for a whole population, chunked and sharded like training.
+``play`` runs one FCS from one start state (written for one learner); ``test_run``
+is the greedy test's run ``index`` of it; ``rollout_fcs`` is the user-facing form
+for an FCS of an env (``fqjax.rollout`` also takes a Result:
+:mod:`fqjax.results.rollout`). :func:`fqjax.evaluate` runs the test for a whole
+population, chunked and sharded like training.
 """
 from __future__ import annotations
 
@@ -10,14 +12,16 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from fqjax import keys
 from fqjax.config import Config, Params
 from fqjax.core import rng
 from fqjax.core.fcs import one_hot
 from fqjax.core.fuzzy import firing_strengths
-from fqjax.learner import _act, _normals, as_raw_key, step_noise
+from fqjax.defaults import default_config, default_params
+from fqjax.env.registry import resolve
+from fqjax.learner.randoms import normals, step_noise
+from fqjax.learner.trial import act
 
 
 class Rollout(NamedTuple):
@@ -41,17 +45,17 @@ def play(key, winners, start, params: Params, config: Config, env) -> Rollout:
     ``key`` is the run's key: ``split(key) = (k_reset, k_noise)`` feed the env's
     reset and steps as in a training trial (:mod:`fqjax.keys`).
     """
-    k_reset, k_noise = rng.split(as_raw_key(key), 2)
+    k_reset, k_noise = rng.split(keys.raw_key(key), 2)
     winners = jnp.asarray(winners, jnp.int32)
     onehot = one_hot(winners, config.num_actions)
-    es0, obs0 = env.reset(start, k_reset, _normals(k_reset, getattr(env, "reset_noise_size", 0)),
+    es0, obs0 = env.reset(start, k_reset, normals(k_reset, getattr(env, "reset_noise_size", 0)),
                           params.env)
     obs0 = jnp.asarray(obs0, jnp.float32)
 
     def body(carry, t):
         es, obs, done, steps = carry
         phi = firing_strengths(obs, config)
-        a, (es1, obs1, _, terminal) = _act(phi, winners, onehot, env, es, params.env,
+        a, (es1, obs1, _, terminal) = act(phi, winners, onehot, env, es, params.env,
                                            keys.step_key(k_noise, t),
                                            step_noise(k_noise, t, env), config)
         es1 = jax.tree.map(lambda o, n: jnp.where(done, o, n), es, es1)
@@ -70,7 +74,7 @@ def play(key, winners, start, params: Params, config: Config, env) -> Rollout:
 def test_run(key, winners, index, params: Params, config: Config, env) -> Rollout:
     """Greedy-test run ``index`` of an FCS: from the env's test start ``index``
     (``env.test_start(index, fold_in(key, TAG_START), ...)``), with run key ``key``."""
-    start = env.test_start(index, keys.start_key(as_raw_key(key)), params.env)
+    start = env.test_start(index, keys.start_key(keys.raw_key(key)), params.env)
     return play(key, winners, start, params, config, env)
 
 
@@ -80,42 +84,22 @@ jit_test_run = jax.jit(test_run, static_argnums=(4, 5))
 jit_play = jax.jit(play, static_argnums=(4, 5))
 
 
-def rollout(env, fcs=None, start=None, *, key=None, params: Params | None = None,
-            config: Config | None = None, index: int = 0) -> Rollout:
-    """Greedy test of one FCS, noise on: the steps, states and commands of one run.
-
-    ``rollout(result, i)``: learner ``i`` of a :class:`fqjax.Result` (its best FCS,
-    env, config and params), from test start ``index`` with the key of the learner's
-    greedy-test run ``index`` (as ``fqjax.evaluate``), unless given.
-    ``rollout(env, fcs, start)``: FCS ``fcs`` (winners i32[rules]) of ``env`` from
-    ``start`` (a start state, e.g. a chase-ball pose ``(x cm, y cm, rad)``; None: the
-    env's test start ``index``), with ``params`` and ``config`` defaulting to the
-    env's (:func:`fqjax.default_params`, :func:`fqjax.default_config`) and ``key`` to
-    ``PRNGKey(0)``.
-    """
-    from fqjax.env import resolve
-    from fqjax.partitions import default_config
-    from fqjax.trainer import Result
-    if isinstance(env, Result):
-        result, i = env, fcs
-        if not isinstance(i, (int, np.integer)) or isinstance(i, bool) \
-                or not 0 <= i < result.num_learners:
-            raise ValueError(f"rollout(result, i): i must be a learner index in "
-                             f"[0, {result.num_learners}), got {i!r}")
-        env, fcs, config = resolve(result.env), result.best_fcs[i], result.config
-        params = jax.tree.map(lambda x: np.asarray(x)[i], result.params) if params is None \
-            else params
-        key = keys.test_key(jnp.asarray(result.learner_key(i)), index) if key is None else key
+def rollout_fcs(env, fcs, start=None, *, key=None, params: Params | None = None,
+                config: Config | None = None, index: int = 0) -> Rollout:
+    """Greedy test of one FCS ``fcs`` (winners i32[rules]) of ``env`` from ``start`` (a
+    start state, e.g. a chase-ball pose ``(x cm, y cm, rad)``; None: the env's test
+    start ``index``), noise on, with ``params`` and ``config`` defaulting to the env's
+    (:func:`fqjax.default_params`, :func:`fqjax.default_config`) and ``key`` to
+    ``PRNGKey(0)``."""
     env = resolve(env)
     if fcs is None:
         raise ValueError("rollout(env, fcs, ...): give the FCS (winners i32[rules])")
     config = default_config(env) if config is None else config
     if params is None:
-        from fqjax.config import default_params
         params = default_params(config, env)
     elif params.env is None:
         params = params.replace(env=env.params)
-    key = jax.random.PRNGKey(0) if key is None else as_raw_key(key)
+    key = jax.random.PRNGKey(0) if key is None else keys.raw_key(key)
     fcs = jnp.asarray(fcs)
     if fcs.shape != (config.num_rules,):
         raise ValueError(f"fcs must have shape ({config.num_rules},), got {fcs.shape}")

@@ -19,11 +19,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fqjax import reference
-from fqjax.config import default_params
-from fqjax.env import make_env
-from fqjax.partitions import default_config
-from fqjax.trainer import broadcast_params, prepare
+from fqjax.defaults import default_config, default_params
+from fqjax.env.registry import make_env
+from fqjax.files import write_json
+from fqjax.population.layout import CHUNK_PER_DEVICE
+from fqjax.population.params import broadcast_params
+from fqjax.population.train import prepare, train
+from fqjax.testing import reference
 
 
 def _median_time(fn, repeats):
@@ -38,14 +40,14 @@ def _median_time(fn, repeats):
 
 def trainer_row(n, config, params, env, repeats, devices=None):
     """One block for ``n`` learners: compile time, throughput and memory."""
-    pb = broadcast_params(params, n, env)
+    params_b = broadcast_params(params, n, env)
     ids = np.arange(n, dtype=np.int32)
-    keys, state, run_params, (init_all, block_all) = prepare(
-        jax.random.PRNGKey(0), config, pb, ids, env, devices)
+    chunk = prepare(jax.random.PRNGKey(0), config, params_b, ids, env, devices)
+    keys, state, run_params = chunk.keys, chunk.state, chunk.params
     t0 = time.perf_counter()
-    compiled = block_all.lower(keys, state, jnp.int32(0), run_params).compile()
+    compiled = chunk.programs[1].lower(keys, state, jnp.int32(0), run_params).compile()
     compile_s = time.perf_counter() - t0
-    fresh = lambda: prepare(jax.random.PRNGKey(0), config, pb, ids, env, devices)[1]  # noqa
+    fresh = lambda: prepare(jax.random.PRNGKey(0), config, params_b, ids, env, devices).state  # noqa
 
     out_box = {}
 
@@ -82,7 +84,7 @@ def _padded_learners(state):
 
 
 def numpy_reference_row(config, params, trials=4):
-    """The plain-NumPy single learner (``fqjax.reference``): learner-steps/s."""
+    """The plain-NumPy single learner (``fqjax.testing.reference``): learner-steps/s."""
     rng = np.random.default_rng(0)
     learner = reference.Learner(config, reference.params_dict(params))
     steps, t0 = 0, time.perf_counter()
@@ -132,50 +134,46 @@ def machine_facts():
             "platform": jax.default_backend(), "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
 
-def protocol_row(n, config, params):
-    """``fqjax.train`` end to end: the full paper protocol for ``n`` learners
-    (compiled programs warmed up first, so this is run time)."""
-    from fqjax.trainer import train
-    train(1, config.replace(blocks=1), params, n)  # compile (shared with the full run)
+def protocol_row(n, config=None, params=None, env=None):
+    """``fqjax.train`` end to end: the full paper protocol for ``n`` learners of ``env``
+    (default chase-ball; compiled programs warmed up first, so this is run time)."""
+    env = make_env("chase_ball") if env is None else env
+    config = default_config(env) if config is None else config
+    train(1, config.replace(blocks=1), params, n, env)  # compile (shared with the full run)
     t0 = time.perf_counter()
-    r = train(0, config, params, n)
+    r = train(0, config, params, n, env)
     sec = time.perf_counter() - t0
     live = int(r.steps.sum())
     return {"learners": n, "trials": config.num_trials, "wall_s": sec,
             "live_steps_per_s": live / sec,
-            "padded_steps_per_s": n * config.num_trials * 100 / sec}
+            "padded_steps_per_s": n * config.num_trials * env.max_steps / sec}
 
 
-_PLAIN_PYTHON = """
-import time, fqjax
-config = fqjax.Config()
-fqjax.train(1, config.replace(blocks=1), None, {n})      # compile
-t0 = time.perf_counter()
-r = fqjax.train(0, config, None, {n})
-sec = time.perf_counter() - t0
-import jax
-print(len(jax.devices()), sec, int(r.steps.sum()))
-"""
+#: What a user's plain ``python -c`` runs (no flags): the protocol row above.
+_PLAIN_PYTHON = ("import json, jax; from fqjax.app import bench; "
+                 "row = bench.protocol_row({n}); row['devices'] = len(jax.devices()); "
+                 "print(json.dumps(row))")
 
 
 def plain_python_row(n):
     """``fqjax.train`` of the full protocol for ``n`` learners from a fresh plain
     ``python -c`` (no XLA_FLAGS, no JAX_NUM_CPU_DEVICES), compile excluded: what a
     user gets from Python by default."""
+    import json
     import subprocess
     import sys
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
     out = subprocess.run([sys.executable, "-c", _PLAIN_PYTHON.format(n=n)], env=env,
-                         capture_output=True, text=True, check=True).stdout.split()
-    devices, sec, live = int(out[-3]), float(out[-2]), int(out[-1])
-    return {"learners": n, "devices": devices, "wall_s": sec, "live_steps_per_s": live / sec}
+                         capture_output=True, text=True, check=True).stdout.splitlines()
+    row = json.loads(out[-1])
+    return {"learners": n, "devices": row["devices"], "wall_s": row["wall_s"],
+            "live_steps_per_s": row["live_steps_per_s"]}
 
 
 def train_row(n, config, params, repeats):
     """``fqjax.train`` as a user calls it for ``n`` learners (chunks of
     ``CHUNK_PER_DEVICE`` per device, state set-up and results to the host
     included): one block, median of ``repeats`` after a warm-up."""
-    from fqjax.trainer import CHUNK_PER_DEVICE, train
     cfg = config.replace(blocks=1)
     box = {}
 
@@ -209,42 +207,34 @@ def env_rows(names, n, repeats, log=print):
     return rows
 
 
-def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
-              protocol_learners=10000, envs=()):
-    env = make_env("chase_ball")
-    config = default_config(env)
-    params = default_params(config, env)
-    facts = machine_facts()
-    log(f"fqjax bench on {facts['cpu']} ({facts['cores']} cores), {facts['devices']} "
-        f"{facts['platform']} device(s), jax {facts['jax']}")
-    rows = []
+def _trainer_rows(sizes, config, params, env, repeats, log):
     log(f"\n{'learners':>9} {'devices':>7} {'compile s':>9} {'block s':>8} "
         f"{'live M/s':>9} {'padded M/s':>10} {'state B/l':>9} {'temp B/l':>9}")
     plan = [(n, None) for n in sizes]
-    if facts["devices"] > 1 and 4096 in sizes:
+    if len(jax.local_devices()) > 1 and 4096 in sizes:
         plan.append((4096, jax.local_devices()[:1]))
+    rows = []
     for n, devs in plan:
         r = trainer_row(n, config, params, env, repeats, devs)
         rows.append(r)
         log(f"{r['learners']:>9} {r['devices']:>7} {r['compile_s']:>9.2f} {r['block_s']:>8.3f} "
             f"{r['live_steps_per_s'] / 1e6:>9.3f} {r['padded_steps_per_s'] / 1e6:>10.3f} "
             f"{r['state_bytes_per_learner']:>9.0f} {r['program_temp_bytes_per_learner']:>9.0f}")
-    users = []
+    return rows
+
+
+def _train_rows(sizes, config, params, repeats, log):
     log("\nfqjax.train as called (one block, chunked; set-up and copies to the host included):")
+    users = []
     for n in [n for n in sizes if n >= 1024]:
         u = train_row(n, config, params, repeats)
         users.append(u)
         log(f"{u['learners']:>9} learners  {u['chunks']:>3} chunk(s) of {u['chunk']}  "
             f"{u['block_s']:.3f} s  {u['live_steps_per_s'] / 1e6:.3f} M live learner-steps/s")
-    ref = numpy_reference_row(config, params)
-    log(f"\nNumPy single-learner reference: {ref['live_steps_per_s']:,.0f} learner-steps/s")
-    best = max(rows, key=lambda r: r["live_steps_per_s"])
-    log(f"best trainer row / NumPy reference: {best['live_steps_per_s'] / ref['live_steps_per_s']:,.0f}x "
-        f"(live steps, {best['learners']} learners)")
-    n_env = min(4096, max(sizes))
-    env_r = env_row(n_env, env, params, repeats)
-    log(f"environment only ({n_env} robots, random commands): "
-        f"{env_r['env_steps_per_s'] / 1e6:.2f} M env-steps/s")
+    return users
+
+
+def _trials_growth(sizes, trial_counts, config, params, env, repeats, log):
     growth = []
     n_t = min(1024, max(sizes))
     for tpb in trial_counts:
@@ -254,6 +244,10 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
                        "program_temp_bytes_per_learner": r["program_temp_bytes_per_learner"]})
     log(f"\nwall time vs trials ({n_t} learners): " + ", ".join(
         f"{g['trials']} trials {g['block_s']:.2f} s" for g in growth))
+    return growth
+
+
+def _python_vs_cli(sizes, config, params, log):
     n_py = 4096 if 4096 in sizes else max(sizes)
     here = protocol_row(n_py, config, params)
     py = plain_python_row(n_py)
@@ -261,6 +255,31 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
         f"{here['live_steps_per_s'] / 1e6:.2f} M live learner-steps/s; from a plain `python -c` "
         f"(no flags, {py['devices']} device(s)) {py['live_steps_per_s'] / 1e6:.2f} M/s "
         f"({100 * py['live_steps_per_s'] / here['live_steps_per_s']:.0f}%)")
+    return {"here": here, "plain_python": py}
+
+
+def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
+              protocol_learners=10000, envs=()):
+    """Every row of ``fqjax bench`` (chase-ball, then ``envs``); writes JSON to ``out``."""
+    env = make_env("chase_ball")
+    config = default_config(env)
+    params = default_params(config, env)
+    facts = machine_facts()
+    log(f"fqjax bench on {facts['cpu']} ({facts['cores']} cores), {facts['devices']} "
+        f"{facts['platform']} device(s), jax {facts['jax']}")
+    rows = _trainer_rows(sizes, config, params, env, repeats, log)
+    users = _train_rows(sizes, config, params, repeats, log)
+    ref = numpy_reference_row(config, params)
+    log(f"\nNumPy single-learner reference: {ref['live_steps_per_s']:,.0f} learner-steps/s")
+    best = max(rows, key=lambda r: r["live_steps_per_s"])
+    log(f"best trainer row / NumPy reference: {best['live_steps_per_s'] / ref['live_steps_per_s']:,.0f}x "
+        f"(live steps, {best['learners']} learners)")
+    n_env = min(4096, max(sizes))
+    env_r = env_row(n_env, env, params, repeats)
+    log(f"environment only ({n_env} robots, random commands): "
+        f"{env_r['env_steps_per_s'] / 1e6:.2f} M env-steps/s")
+    growth = _trials_growth(sizes, trial_counts, config, params, env, repeats, log)
+    python_vs_cli = _python_vs_cli(sizes, config, params, log)
     proto = None
     if protocol_learners:
         proto = protocol_row(protocol_learners, config, params)
@@ -275,9 +294,8 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
                            repeats, log)
     result = {"machine": facts, "trainer": rows, "train": users, "numpy_reference": ref,
               "env_only": env_r, "trials_growth": growth, "protocol": proto, "envs": per_env,
-              "python_vs_cli": {"here": here, "plain_python": py}, "units": __doc__}
+              "python_vs_cli": python_vs_cli, "units": __doc__}
     if out:
-        from fqjax.io import write_json
         write_json(out, result)
         log(f"\nwrote {out}")
     return result

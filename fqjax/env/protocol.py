@@ -1,4 +1,4 @@
-"""The environment protocol: what fqjax's learner and trainer call, and ``make_env``.
+"""The environment protocol: what fqjax's learner and trainer call.
 
 An environment is a stateless object holding a few static facts and pure
 functions, in the style of gymnax and brax: whatever changes during a trial lives
@@ -24,11 +24,7 @@ author writes every function for one environment. The start functions
 """
 from __future__ import annotations
 
-import importlib
 from typing import Any, Protocol, Sequence, runtime_checkable
-
-import jax
-import jax.numpy as jnp
 
 #: Members an environment must have (the protocol below); checked by check_env.
 REQUIRED = ("name", "obs_names", "command_names", "max_steps", "params", "obs_bounds",
@@ -130,138 +126,24 @@ def check_env(env) -> None:
             raise ValueError(f"env.{attr} must be an int >= 0, got {value!r}")
 
 
-def spec(env) -> dict:
-    """The ``make_env`` arguments recorded for ``env`` (at least its name)."""
-    s = getattr(env, "spec", None)
-    return dict(s) if isinstance(s, dict) else {"name": str(getattr(env, "name", type(env).__name__))}
 
-
-# -- calling an env on learner-last batches --------------------------------------
-
-
-def _vmap_trailing(fn, batch_ndim: int, in_axes):
-    """``fn`` vmapped over ``batch_ndim`` trailing axes (in_axes: -1 or None per arg)."""
-    for _ in range(batch_ndim):
-        fn = jax.vmap(fn, in_axes=in_axes, out_axes=-1)
-    return fn
-
-
-def _batched(env) -> bool:
-    return bool(getattr(env, "batched", False))
-
-
-def reset(env, start, key, noise, params, batch_ndim: int):
-    """``env.reset`` on arguments with ``batch_ndim`` trailing batch axes."""
-    if batch_ndim == 0 or _batched(env):
-        return env.reset(start, key, noise, params)
-    return _vmap_trailing(env.reset, batch_ndim, -1)(start, key, noise, params)
-
-
-def step(env, state, command, key, noise, params, batch_ndim: int):
-    """``env.step`` (``command`` i32[B...]) on learner-last batches."""
-    if batch_ndim == 0 or _batched(env):
-        return env.step(state, command, key, noise, params)
-    return _vmap_trailing(env.step, batch_ndim, -1)(state, command, key, noise, params)
-
-
-def step_blend(env, state, weights, key, noise, params, batch_ndim: int):
-    """``env.step_blend`` (``weights`` f32[commands, B...]) on learner-last batches."""
-    if batch_ndim == 0 or _batched(env):
-        return env.step_blend(state, weights, key, noise, params)
-    return _vmap_trailing(env.step_blend, batch_ndim, -1)(state, weights, key, noise, params)
-
-
-def payoff(env, state, params, batch_ndim: int):
-    if batch_ndim == 0 or _batched(env):
-        return env.payoff(state, params)
-    return _vmap_trailing(env.payoff, batch_ndim, -1)(state, params)
-
-
-def success(env, state, params, batch_ndim: int):
-    if batch_ndim == 0 or _batched(env):
-        return jnp.asarray(env.success(state, params), bool)
-    return jnp.asarray(_vmap_trailing(env.success, batch_ndim, -1)(state, params), bool)
-
-
-def random_start(env, key, params, batch_ndim: int):
-    """``env.random_start`` per learner (always written for one env)."""
-    return _vmap_trailing(env.random_start, batch_ndim, -1)(key, params)
-
-
-def test_start(env, index, key, params, batch_ndim: int):
-    """``env.test_start(index, ...)`` per learner; ``index`` is shared."""
-    return _vmap_trailing(lambda k, p: env.test_start(index, k, p), batch_ndim, -1)(key, params)
-
-
-# -- the named environments -------------------------------------------------------
-
-#: Names ``make_env`` knows besides any gymnax id (``gymnax.registered_envs``).
-BUILTIN = ("chase_ball",)
-_REGISTRY: dict = {}
-
-
-def register_env(name: str, factory) -> None:
-    """Makes ``make_env(name, **kw)`` (and so sweep files' ``env = "name"``, ``fqjax
-    train --env``, saved results) build ``factory(**kw)``. A name of the form
-    ``"package.module:Factory"`` works without registering, in any process."""
-    if not isinstance(name, str) or not name or ":" in name:
-        raise ValueError(f"env name must be a non-empty string without ':', got {name!r}")
-    if name in BUILTIN:
-        raise ValueError(f"{name!r} is a built-in env name")
-    if not callable(factory):
-        raise TypeError(f"factory must be callable, got {factory!r}")
-    _REGISTRY[name] = factory
-
-
-def make_env(name: str, **kwargs):
-    """An environment by name: ``"chase_ball"`` (the paper's task, ``fqjax_envs.ChaseBall``),
-    any gymnax id with discrete actions (``"CartPole-v1"``, ``"MountainCar-v0"``,
-    ``"Acrobot-v1"``, ...) through ``fqjax_envs.GymnaxEnv``, a name given to
-    :func:`register_env`, or ``"package.module:Factory"``. ``kwargs`` go to the
-    env's constructor (e.g. ``max_steps``)."""
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"env name must be a non-empty string, got {name!r}")
-    if name == "chase_ball":
-        from fqjax_envs.chase_ball import ChaseBall
-        return ChaseBall(**kwargs)
-    if name in _REGISTRY:
-        return _checked(_REGISTRY[name](**kwargs))
-    if ":" in name:
-        module, _, attr = name.partition(":")
-        try:
-            factory = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as err:
-            raise ValueError(f"env {name!r}: cannot import {attr!r} from {module!r} "
-                             f"({err})") from None
-        return _checked(factory(**kwargs))
-    try:
-        gymnax = importlib.import_module("gymnax")
-    except ImportError:
-        raise ValueError(f"unknown env {name!r}: fqjax knows {list(BUILTIN)}, names given to "
-                         "fqjax.register_env, 'module:Factory', and, with gymnax installed "
-                         "(pip install 'fqjax[gymnax]'), gymnax's ids") from None
-    if name not in gymnax.registered_envs:
-        raise ValueError(f"unknown env {name!r}; known: {list(BUILTIN)}, "
-                         f"{sorted(_REGISTRY)} (fqjax.register_env), 'module:Factory', and "
-                         f"gymnax's {sorted(gymnax.registered_envs)}")
-    from fqjax_envs.gymnax_env import GymnaxEnv
-    return GymnaxEnv(name, **kwargs)
-
-
-def _checked(env):
+def check_fits(env, config) -> None:
+    """The env fits ``config`` (a :class:`fqjax.Config`): inputs, commands, start
+    schedule, blend (host-side, before anything compiles)."""
     check_env(env)
-    return env
-
-
-def resolve(env):
-    """``env`` itself, a name for :func:`make_env`, or a spec dict (``{"name": ...}``);
-    None gives chase-ball."""
-    if env is None:
-        return make_env("chase_ball")
-    if isinstance(env, str):
-        return make_env(env)
-    if isinstance(env, dict):
-        kw = dict(env)
-        return make_env(kw.pop("name"), **kw)
-    check_env(env)
-    return env
+    if len(env.command_names) != config.num_actions:
+        raise ValueError(f"the env has {len(env.command_names)} commands "
+                         f"{tuple(env.command_names)}, but Config.num_actions = "
+                         f"{config.num_actions} (fqjax.default_config(env) sets it)")
+    if len(env.obs_names) != config.num_inputs:
+        raise ValueError(f"the env has {len(env.obs_names)} inputs {tuple(env.obs_names)}, "
+                         f"but Config.centers has {config.num_inputs} rows "
+                         "(fqjax.default_config(env) builds its partitions)")
+    if config.inference == "blend" and not hasattr(env, "step_blend"):
+        raise ValueError(f"Config.inference='blend' needs env.step_blend (a step on a mix of "
+                         f"commands); {type(env).__name__} has none")
+    own = getattr(env, "start", None)
+    if own is not None and own != config.start:
+        raise ValueError(f"the trainer takes its start schedule from Config.start "
+                         f"({config.start!r}), but the env was built with start={own!r}: "
+                         f"use Config(start={own!r}) or an env with start={config.start!r}")

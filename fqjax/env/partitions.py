@@ -1,4 +1,5 @@
-"""Fuzzy partitions for any environment: :func:`default_config`.
+"""Fuzzy partitions for any environment (:func:`default_centers`; ``fqjax.default_config``
+builds its Config on them).
 
 The rule for each input i of ``env.obs_names``, with ``n`` sets:
 
@@ -24,8 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fqjax import env as envcall
-from fqjax.config import MAX_RULES, Config
+from fqjax.config import MAX_RULES
 
 #: Episodes of random commands behind the range of an unbounded input.
 PROBE_EPISODES = 64
@@ -104,19 +104,3 @@ def default_centers(env, sets_per_input=3, params=None):
                              "Config(centers=...) explicitly")
         centers.append(tuple(float(np.float32(c)) for c in np.linspace(lo, hi, n)))
     return tuple(centers)
-
-
-def default_config(env=None, sets_per_input=3, **overrides) -> Config:
-    """A :class:`Config` for ``env`` (an env object or a name for ``fqjax.make_env``;
-    default chase-ball): partitions from the env's observation ranges (this module's
-    docstring), one action per env command, and the env's start schedule
-    (``env.start`` if set, else ``env.default_start``: chase-ball's ``"paper"``,
-    the test poses in turn; ``"random"`` for an env that names neither).
-    ``overrides`` set any Config field (``centers=...`` replaces the partitions)."""
-    env = envcall.resolve(env)
-    start = getattr(env, "start", None) or getattr(env, "default_start", "random")
-    kw = {"num_actions": len(env.command_names), "start": start}
-    if "centers" not in overrides:
-        kw["centers"] = default_centers(env, sets_per_input)
-    kw.update(overrides)
-    return Config(**kw)

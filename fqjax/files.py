@@ -1,4 +1,7 @@
-"""Atomic file writes: a result file is either complete or absent, never half-written."""
+"""Atomic file writes: a result file is either complete or absent, never half-written.
+
+(Base layer: the standard library only; every layer above writes its files here.)
+"""
 from __future__ import annotations
 
 import contextlib
@@ -53,11 +56,12 @@ def write_json(path, obj):
 
 def write_csv(path, header, rows):
     lines = [",".join(header)]
-    lines += [",".join(_fmt(v) for v in row) for row in rows]
+    lines += [",".join(fmt(v) for v in row) for row in rows]
     write_text(path, "\n".join(lines) + "\n")
 
 
-def _fmt(v):
+def fmt(v):
+    """A CSV cell: floats to 6 significant digits, anything else as ``str``."""
     if isinstance(v, float):
         return f"{v:.6g}"
     return str(v)

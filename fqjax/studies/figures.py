@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fqjax.plots import _pyplot, _save
-from fqjax.studies.results import read_results
+from fqjax.plotting import pyplot as _pyplot
+from fqjax.plotting import save as _save
+from fqjax.studies.tables import read_results
 
 PER_FIGURE = 8   # curves per figure; more configurations make more figures
 

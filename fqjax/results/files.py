@@ -1,4 +1,4 @@
-"""Saved runs: ``Result.save(path)`` and ``fqjax.load_result(path)``.
+"""Saved runs, the file format: ``Result.save(path)`` and ``fqjax.load_result(path)``.
 
 A result file is one NumPy ``.npz`` archive (written atomically: complete or absent)
 holding every array of a :class:`fqjax.Result` losslessly (payoffs, successes,
@@ -14,7 +14,14 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import jax
 import numpy as np
+
+from fqjax.config import Config, Params, env_leaves
+from fqjax.env.registry import resolve, spec
+from fqjax.files import atomic_path
+from fqjax.learner.state import LearnerState
+from fqjax.version import __version__
 
 FORMAT = "fqjax-result"
 VERSION = 1
@@ -31,12 +38,7 @@ def _require(cond, msg):
 
 
 def save_result(path, result) -> None:
-    """Writes ``result`` to ``path`` (``.npz``), atomically."""
-    import jax
-
-    from fqjax import __version__, io
-    from fqjax.config import env_leaves
-    from fqjax.env import resolve, spec
+    """Writes ``result`` (a :class:`fqjax.Result`) to ``path`` (``.npz``), atomically."""
     env = resolve(result.env)
     header = {"format": FORMAT, "version": VERSION, "fqjax": __version__,
               "config": dataclasses.asdict(result.config), "env": spec(env),
@@ -53,20 +55,13 @@ def save_result(path, result) -> None:
     for path_, leaf in env_leaves(params.env):
         arrays[f"params.{path_}"] = np.asarray(leaf)
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
-    with io.atomic_path(path) as tmp:
+    with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)      # uncompressed: 10,000 learners write in a blink
 
 
-def load_result(path, env=None):
-    """Reads and checks a result file; returns a :class:`fqjax.Result`. ``env``: the
-    environment (default: rebuilt from the file's spec with ``fqjax.make_env``)."""
-    import jax
-
-    from fqjax.config import Config, Params, env_leaves
-    from fqjax.env import resolve, spec
-    from fqjax.learner import LearnerState
-    from fqjax.trainer import Result
+def _read_archive(path):
+    """(header dict, {name: array}) of a result file, the format and version checked."""
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
@@ -84,6 +79,11 @@ def load_result(path, env=None):
              f"result file {path}: format must be {FORMAT!r}")
     _require(head.get("version") == VERSION, f"result file {path}: version "
              f"{head.get('version')!r} is not supported (this fqjax reads {VERSION})")
+    return head, data
+
+
+def _config_and_env(path, head, env):
+    """The run's Config and env (rebuilt from the file's spec unless given)."""
     try:
         cfg = dict(head["config"])
         cfg["centers"] = tuple(tuple(r) for r in cfg["centers"])
@@ -100,8 +100,12 @@ def load_result(path, env=None):
     _require(spec(env).get("name") == head["env"].get("name"),
              f"result file {path}: trained on {head['env'].get('name')!r}, not "
              f"{spec(env).get('name')!r}")
-    n, trials, m, k = int(head["learners"]), config.num_trials, config.num_rules, \
-        config.num_actions
+    return config, env
+
+
+def _check_arrays(path, data, n, config):
+    """Every array of the run is present with its shape and dtype."""
+    trials, m, k = config.num_trials, config.num_rules, config.num_actions
     want = {"payoff": ((n, trials), np.float32), "success": ((n, trials), np.bool_),
             "steps": ((n, trials), np.int32), "best_fcs": ((n, m), np.int32),
             "best_payoff": ((n,), np.float32), "key": ((2,), np.uint32),
@@ -115,6 +119,10 @@ def load_result(path, env=None):
                  f"{a.dtype}{list(a.shape)}, expected {np.dtype(dtype).name}{list(shape)}")
     _require("state.fired" in data and data["state.fired"].shape == (n, m),
              f"result file {path}: state.fired must have shape {(n, m)}")
+
+
+def _params(path, data, n, env) -> Params:
+    """Every learner's params (learner and env leaves, each with a leading N axis)."""
     learner = {}
     for f in dataclasses.fields(Params):
         if f.name == "env":
@@ -132,9 +140,19 @@ def load_result(path, env=None):
         _require(name in data and data[name].shape == shape,
                  f"result file {path}: {name} must have shape {shape} for {spec(env)['name']}")
         env_leaf.append(data[name])
-    params = Params(**learner, env=jax.tree.unflatten(tree, env_leaf))
+    return Params(**learner, env=jax.tree.unflatten(tree, env_leaf))
+
+
+def read_result(path, env=None) -> dict:
+    """Reads and checks a result file; returns the fields of a :class:`fqjax.Result`
+    (``fqjax.load_result`` builds it). ``env``: the environment (default: rebuilt
+    from the file's spec with ``fqjax.make_env``)."""
+    head, data = _read_archive(path)
+    config, env = _config_and_env(path, head, env)
+    n = int(head["learners"])
+    _check_arrays(path, data, n, config)
     state = LearnerState(**{s: data[f"state.{s}"] for s in _STATE})
-    return Result(payoff=data["payoff"], success=data["success"], steps=data["steps"],
-                  best_fcs=data["best_fcs"], best_payoff=data["best_payoff"], state=state,
-                  config=config, params=params, key=data["key"],
-                  learner_ids=data["learner_ids"], env=env)
+    return dict(payoff=data["payoff"], success=data["success"], steps=data["steps"],
+                best_fcs=data["best_fcs"], best_payoff=data["best_payoff"], state=state,
+                config=config, params=_params(path, data, n, env), key=data["key"],
+                learner_ids=data["learner_ids"], env=env)

@@ -45,11 +45,12 @@ def _fcs_view(result, i: int) -> dict:
     """Learner ``i``'s best FCS: its rules, policy grid and greedy test runs."""
     import jax
 
-    from fqjax.env import resolve, spec
-    from fqjax.greedy import rollout
+    from fqjax.env.registry import resolve, spec
     from fqjax.portable import deploy, rules
+    from fqjax.results.fcs import fcs_dict
+    from fqjax.results.rollout import rollout
     env = resolve(result.env)
-    fcs = deploy.from_dict(rules.fcs_dict(result, i))
+    fcs = deploy.from_dict(fcs_dict(result, i))
     ctrl = deploy.Controller(fcs)
     p_i = jax.tree.map(lambda x: np.asarray(x)[i], result.params)
     runs = []
@@ -83,7 +84,7 @@ def _policy_grid(fcs, ctrl, nx=48, ny=36):
     centre; chase-ball: distance 0-200 cm x ball angle -90..90 deg)."""
     c = [np.asarray(x, np.float64) for x in fcs.centers]
 
-    from fqjax.plots import input_span
+    from fqjax.plotting import input_span
     span = lambda k: input_span(fcs, k)  # noqa: E731
     if len(c) < 2:
         xs = np.linspace(*span(0), nx)
@@ -98,13 +99,13 @@ def _policy_grid(fcs, ctrl, nx=48, ny=36):
 
 
 def _train_data(folder: Path) -> dict:
-    from fqjax.result_file import load_result
+    from fqjax.results.result import load_result
     summary = json.loads((folder / "summary.json").read_text())
     result = load_result(folder / "result.npz")
     rep = summary.get("representative")
     if rep is None:
         with np.load(folder / "test.npz") as t:
-            from fqjax.cli import _representative
+            from fqjax.results.representative import representative as _representative
             rep = _representative(t["test_payoff"], t["test_success"])
     blocks = _read_csv(folder / "blocks.csv")
     trials = _read_csv(folder / "trials.csv")
@@ -138,7 +139,7 @@ def _sweep_data(folder: Path, retrain: bool = True) -> dict:
         by_cfg.setdefault(int(row["config_id"]), []).append({k: _num(v) for k, v in row.items()})
     fcs = []
     if retrain:
-        from fqjax.trainer import train
+        from fqjax.population.train import train
         learners = _read_csv(folder / "learners.csv")
         for cid, (point, config, params) in configs.items():
             rows = [r for r in learners if int(r["config_id"]) == cid]
@@ -159,17 +160,35 @@ def _sweep_data(folder: Path, retrain: bool = True) -> dict:
             "fcs": fcs}
 
 
+def _tune_data(folder: Path, retrain: bool = True) -> dict:
+    """The data of ``fqjax report DIR`` for a finished search (``fqjax tune``): the
+    confirm stage's page (curves, table, representative FCSs) with the search's table
+    on top."""
+    folder = Path(folder)
+    data = _sweep_data(folder / "confirm", retrain)
+    s = json.loads((folder / "summary.json").read_text())
+    data["kind"] = "tune"
+    data["title"] = (f"fqjax tune: {s['name']}, {s['trials']} configurations searched "
+                     f"({s['sampler']}, pruner {s['pruner']}), the best "
+                     f"{len(s['confirm'])} re-tested")
+    data["meta"]["command"] = f"fqjax tune {folder}/tune.toml --out {folder}"
+    data["meta"]["sweep"] = (folder / "tune.toml").read_text()
+    rows = [{k: _num(v) for k, v in r.items()} for r in _read_csv(folder / "trials.csv")]
+    data["search"] = {"rows": rows, "cols": list(rows[0]) if rows else [],
+                      "best": (s.get("best") or {}).get("k")}
+    return data
+
+
 def write_report(folder, retrain: bool = True) -> Path:
     """Writes ``folder/report.html`` for a ``fqjax train`` folder or a sweep / seed-study
     folder; returns its path."""
-    from fqjax import io
+    from fqjax import files
     folder = Path(folder)
     t0 = time.perf_counter()
     if (folder / "summary.json").exists() and (folder / "result.npz").exists():
         data = _train_data(folder)
     elif (folder / "tune.toml").exists() and (folder / "summary.json").exists():
-        from fqjax.studies.tune import report_data
-        data = report_data(folder, retrain)
+        data = _tune_data(folder, retrain)
     elif (folder / "sweep.toml").exists() and (folder / "summary.csv").exists():
         data = _sweep_data(folder, retrain)
     else:
@@ -178,7 +197,7 @@ def write_report(folder, retrain: bool = True) -> Path:
                          "(sweep.toml, summary.csv)")
     data["written_s"] = round(time.perf_counter() - t0, 2)
     path = folder / "report.html"
-    io.write_text(path, _page(data))
+    files.write_text(path, _page(data))
     return path
 
 

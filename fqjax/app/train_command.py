@@ -1,0 +1,281 @@
+"""``fqjax train``: one experiment, in phases — set up, train (the test's programs
+compiling meanwhile), test, statistics, print, write the tables, the run, the FCS
+and the figures."""
+from __future__ import annotations
+
+import dataclasses
+import sys
+import threading
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import jaxlib
+import numpy as np
+
+from fqjax import files
+from fqjax.defaults import default_config, default_params
+from fqjax.env.registry import make_env, spec
+from fqjax.learner.rollout import jit_test_run
+from fqjax.population.evaluate import evaluate, warm_evaluate
+from fqjax.population.params import broadcast_params
+from fqjax.population.train import train
+from fqjax.portable import deploy, rules
+from fqjax.results.fcs import save_fcs
+from fqjax.results.representative import representative
+from fqjax.results.rollout import test_key
+from fqjax.studies import stats
+from fqjax.studies.seeds import parse_assignments
+from fqjax.version import __version__
+
+
+def parse_set(items, params):
+    """Applies ``--set name=value`` (``env.name`` for environment numbers)."""
+    for name, value in parse_assignments(items, "--set").items():
+        target, field = (params.env, name[4:]) if name.startswith("env.") else (params, name)
+        names = {f.name for f in dataclasses.fields(target)} - {"env"}
+        if field not in names:
+            raise ValueError(f"--set: unknown parameter {name!r}; known: "
+                             f"{sorted(names)} (environment numbers as env.NAME)")
+        want_bool = target is params.env and np.asarray(getattr(target, field)).dtype == bool
+        if want_bool != isinstance(value, bool) or isinstance(value, str):
+            raise ValueError(f"--set {name}: {value!r} is not a "
+                             f"{'bool' if want_bool else 'number'}")
+        number = value if want_bool else float(value)
+        if target is params.env:
+            params = params.replace(env=params.env.replace(**{field: number}))
+        else:
+            params = params.replace(**{field: number})
+    return params
+
+
+def start_label(env, i):
+    """A test start's name: chase-ball's poses by their numbers, else its index."""
+    poses = getattr(env, "test_poses", None)
+    if poses is not None:
+        x, y, h = poses[i]
+        return f"pose {'AB'[i] if i < 2 else i} ({x:g}, {y:g}, {np.degrees(h):+.0f} deg)"
+    return f"test start {i + 1}"
+
+
+def run(args) -> int:
+    """The whole command; returns its exit code."""
+    env, config, params = _setup(args)
+    out = Path(args.out)
+    camera = (f", camera={'on' if bool(params.env.camera) else 'off'}"
+              if hasattr(params.env, "camera") else "")
+    print(f"fqjax train: {env.name}, {args.learners} learners, seed {args.seed}, "
+          f"selection={config.selection}{camera}, {config.blocks} blocks x "
+          f"{config.trials_per_block} trials -> {out}/", flush=True)
+    result, wall = _train(args, env, config, params)
+    t1 = time.perf_counter()
+    test_pay, test_suc = evaluate(result)
+    test_s = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    figures = _statistics(result, test_suc)
+    stats_s = time.perf_counter() - t2
+    _print_results(result, env, figures, wall)
+    t3 = time.perf_counter()
+    rep = representative(test_pay, test_suc)
+    summary = _summary(args, env, config, params, figures, rep, wall, test_s, stats_s,
+                       int(result.steps.sum()))
+    written = _write_run(out, result, env, figures, summary, test_pay, test_suc, rep)
+    written += _figures(out, result, env, figures, rep, args.learners)
+    files_s = time.perf_counter() - t3
+    rest = test_s + stats_s + files_s
+    print(f"wrote {', '.join(written)} to {out}/")
+    print(f"time: training {wall:.1f} s; greedy test {test_s:.1f} s, statistics {stats_s:.1f} s, "
+          f"files and plots {files_s:.1f} s (together {rest:.1f} s, {100 * rest / wall:.0f}% "
+          f"of the training)")
+    return 0
+
+
+def _setup(args):
+    """The env, config and params the flags ask for."""
+    env = make_env(args.env)
+    config = default_config(env, selection=args.selection, blocks=args.blocks,
+                            trials_per_block=args.trials_per_block, best=args.best)
+    params = default_params(config, env)
+    if args.no_camera:
+        if not hasattr(params.env, "camera"):
+            raise ValueError(f"--no-camera is a chase-ball option; {env.name} has no camera")
+        params = params.replace(env=params.env.replace(camera=False))
+    return env, config, parse_set(args.set, params)
+
+
+def _progress(config):
+    """(callback for train, close): a tqdm bar of blocks, or a line per block."""
+    try:
+        from tqdm import tqdm
+        bar = tqdm(total=config.blocks, unit="block", file=sys.stderr, dynamic_ncols=True)
+    except ImportError:  # pragma: no cover
+        bar = None
+
+    def progress(block, block_out):
+        msg = (f"payoff {block_out.payoff.mean():.3f}  success {block_out.success.mean():.3f}")
+        if bar is not None:
+            bar.set_postfix_str(msg)
+            bar.update(1)
+        else:
+            print(f"block {block + 1}/{config.blocks}: {msg}", file=sys.stderr, flush=True)
+    return progress, (bar.close if bar is not None else (lambda: None))
+
+
+def _train(args, env, config, params):
+    """Trains the learners; the greedy test's program and the figures' rollout compile
+    in background threads meanwhile (they would otherwise follow the run). Returns
+    (Result, training wall time)."""
+    progress, close = _progress(config)
+    t0 = time.perf_counter()
+    warm = [warm_evaluate((config, env, args.learners,
+                           broadcast_params(params, args.learners, env))),
+            _warm_rollout(config, env, params)]
+    result = train(args.seed, config, params, args.learners, env=env, callback=progress)
+    wall = time.perf_counter() - t0
+    close()
+    for thread in warm:
+        thread.join()
+    return result, wall
+
+
+def _warm_rollout(config, env, params):
+    """Compiles the figures' test-run program (and imports matplotlib) in a thread."""
+    def work():
+        one = jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(
+            x).dtype if np.asarray(x).dtype == bool else (np.int32 if np.issubdtype(
+                np.asarray(x).dtype, np.integer) else np.float32)), params)
+        jit_test_run.lower(jax.ShapeDtypeStruct((2,), jnp.uint32),
+                           jax.ShapeDtypeStruct((config.num_rules,), jnp.int32),
+                           jax.ShapeDtypeStruct((), jnp.int32), one, config, env).compile()
+        try:
+            import matplotlib.pyplot  # noqa: F401  (its import takes a second)
+        except ImportError:
+            pass
+    thread = threading.Thread(target=work, daemon=True, name="fqjax-warm-rollout")
+    thread.start()
+    return thread
+
+
+def _statistics(result, test_suc) -> dict:
+    """Per-block and per-trial means with 95% bootstrap intervals (one bootstrap for
+    every column: the same resamples, one matrix product), and the test's rates
+    with Wilson intervals."""
+    nb = result.config.blocks
+    cols = np.concatenate([result.block_mean("payoff"), result.block_mean("success"),
+                           result.payoff], axis=1)
+    ci = stats.bootstrap_mean_ci(cols)
+    both = test_suc.all(axis=1)
+    return {"block_pay": tuple(c[:nb] for c in ci), "block_suc": tuple(c[nb:2 * nb] for c in ci),
+            "trial_pay": tuple(c[2 * nb:] for c in ci), "both": both,
+            "both_ci": stats.wilson_ci(both.sum(), both.size),
+            "start_ci": [stats.wilson_ci(test_suc[:, i].sum(), both.size)
+                         for i in range(test_suc.shape[1])]}
+
+
+def _print_results(result, env, figures, wall):
+    block_pay, block_suc = figures["block_pay"], figures["block_suc"]
+    start_ci, both_ci, both = figures["start_ci"], figures["both_ci"], figures["both"]
+    print("\nblock  mean payoff [95% CI]     success rate [95% CI]")
+    for b in range(result.config.blocks):
+        print(f"{b + 1:5d}  {block_pay[0][b]:.3f} [{block_pay[1][b]:.3f}, {block_pay[2][b]:.3f}]"
+              f"     {block_suc[0][b]:.3f} [{block_suc[1][b]:.3f}, {block_suc[2][b]:.3f}]")
+    print("\ngreedy test of each learner's best FCS of the last block (noise on):")
+    if len(start_ci) <= 4:
+        for i, (r, lo, hi) in enumerate(start_ci):
+            print(f"  success from {start_label(env, i)}: {r:.3f} [{lo:.3f}, {hi:.3f}]")
+    else:
+        rates = [c[0] for c in start_ci]
+        print(f"  success per test start ({len(rates)} random starts): mean {np.mean(rates):.3f}, "
+              f"min {min(rates):.3f}, max {max(rates):.3f}")
+    what = "BOTH poses" if len(start_ci) == 2 else f"ALL {len(start_ci)} test starts"
+    print(f"  success from {what}: {both_ci[0]:.3f} [{both_ci[1]:.3f}, "
+          f"{both_ci[2]:.3f}] of {both.size} learners")
+    steps = int(result.steps.sum())
+    print(f"\n{steps:,} live learner-steps in {wall:.1f} s ({steps / wall:,.0f} per s, "
+          f"compile included)")
+
+
+def _summary(args, env, config, params, figures, rep, wall, test_s, stats_s, steps) -> dict:
+    """summary.json: the command, versions, settings, the test's rates, the times."""
+    block_pay, both_ci = figures["block_pay"], figures["both_ci"]
+    return {
+        "command": "fqjax " + " ".join(sys.argv[1:]) if args.argv is None else
+        "fqjax " + " ".join(args.argv),
+        "versions": {"fqjax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__},
+        "representative": rep,
+        "learners": args.learners, "seed": args.seed, "env": spec(env),
+        "config": dataclasses.asdict(config),
+        "params": jax.tree.map(lambda x: np.asarray(x).tolist(), dataclasses.asdict(params)),
+        "test_success_all": {"rate": both_ci[0], "ci95": both_ci[1:]},
+        "test_success_per_start": [{"rate": c[0], "ci95": c[1:]} for c in figures["start_ci"]],
+        "final_block_payoff": {"mean": float(block_pay[0][-1]),
+                               "ci95": [float(block_pay[1][-1]), float(block_pay[2][-1])]},
+        "wall_s": wall, "test_s": test_s, "stats_s": stats_s, "live_learner_steps": steps,
+    }
+
+
+def _write_run(out, result, env, figures, summary, test_pay, test_suc, rep):
+    """The tables, summary, the loadable run, the test, the representative's FCS and
+    the population's rule counts; returns the names written."""
+    config, block_pay, block_suc = result.config, figures["block_pay"], figures["block_suc"]
+    files.write_csv(out / "blocks.csv",
+                    ["block", "payoff", "payoff_lo", "payoff_hi", "success", "success_lo",
+                     "success_hi"],
+                    [[b + 1, *(float(s[b]) for s in block_pay),
+                      *(float(s[b]) for s in block_suc)] for b in range(config.blocks)])
+    files.write_csv(out / "trials.csv", ["trial", "payoff", "payoff_lo", "payoff_hi"],
+                    [[t + 1, *(float(s[t]) for s in figures["trial_pay"])]
+                     for t in range(config.num_trials)])
+    files.write_json(out / "summary.json", summary)
+    result.save(out / "result.npz")       # fqjax.load_result reads it; train(init=) continues
+    with files.atomic_path(out / "test.npz") as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, test_payoff=test_pay, test_success=test_suc)
+    save_fcs(out / "fcs.json", result, rep)
+    counts = rules.population_summary(result.best_fcs, config.num_actions)
+    table = rules.rule_table(deploy.load(out / "fcs.json"))
+    files.write_csv(out / "rules_population.csv", ["rule", "if", *env.command_names],
+                    [[m, f'"{table[m]["if"]}"', *counts[m].tolist()] for m in range(len(counts))])
+    return ["blocks.csv", "trials.csv", "summary.json", "result.npz", "test.npz", "fcs.json",
+            "rules_population.csv"]
+
+
+def _figures(out, result, env, figures, rep, learners):
+    """The learning curve, the representative's test runs, partitions and policy map
+    (needs matplotlib); returns the names written."""
+    try:
+        from fqjax.app import figures as draw
+    except ImportError as err:  # pragma: no cover
+        print(f"(no plots: {err})")
+        return []
+    config, i = result.config, rep
+    fcs = deploy.load(out / "fcs.json")
+    written = []
+    try:
+        draw.learning_curve(out / "learning_curve.png", figures["trial_pay"],
+                            figures["block_pay"], config.trials_per_block,
+                            title=f"{env.name}, {config.selection}, {learners} learners "
+                                  "(mean, 95% CI)")
+        p_i = jax.tree.map(lambda x: np.asarray(x)[i], result.params)
+        n_show = min(env.num_test_starts, 3)
+        rolls = [jax.device_get(jit_test_run(test_key(result, i, j), result.best_fcs[i],
+                                             np.int32(j), p_i, config, env))
+                 for j in range(n_show)]
+        labels = [start_label(env, j) for j in range(n_show)]
+        title = f"best FCS of learner {i} (representative), greedy test"
+        if hasattr(env, "test_poses"):
+            draw.trajectories(out / "trajectories.png", rolls, p_i.env, labels, title=title)
+            written.append("trajectories.png")
+        else:
+            draw.observation_traces(out / "observations.png", rolls, env.obs_names, labels,
+                                    title=title + " runs")
+            written.append("observations.png")
+        draw.membership_functions(out / "memberships.png", fcs)
+        draw.policy_map(out / "policy.png", fcs,
+                        title=f"best FCS of learner {i}: command over "
+                              f"({fcs.inputs[0]}, {fcs.inputs[min(1, len(fcs.inputs) - 1)]})")
+        written += ["learning_curve.png", "memberships.png", "policy.png"]
+    except ImportError as err:
+        print(f"(no plots: {err})")
+    return written

@@ -1,0 +1,113 @@
+"""``fqjax.evaluate``: the greedy test of a population's FCSs, chunked and sharded like
+training; and its program compiled ahead in a background thread."""
+from __future__ import annotations
+
+import threading
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import NamedSharding, PartitionSpec
+
+from fqjax import keys
+from fqjax.env.registry import resolve
+from fqjax.population.layout import (
+    CHUNK_PER_DEVICE,
+    chunks,
+    mesh,
+    pad_ids,
+    pad_rows,
+    padding,
+    shard_first,
+)
+from fqjax.population.params import check_count
+from fqjax.population.programs import test_program
+from fqjax.results.result import Result
+
+
+def evaluate_fcs(root, ids, winners, params_b, config, env, devices, chunk_size,
+                 retest=False, runs=None, first_run=0):
+    """Greedy (payoff, success) ``[N, F, runs]`` of ``winners`` i32[N, F, rules], in
+    chunks of ``chunk_size`` learners, each padded and split across the devices."""
+    devices = tuple(devices)
+    runs = env.num_test_starts if runs is None else runs
+    program = test_program(config.structure(), env, devices, retest, runs, first_run)
+    on = mesh(devices)
+    bounds, per = chunks(len(ids), chunk_size)
+    pays, sucs = [], []
+    for lo, hi in bounds:
+        pad = padding(hi - lo, devices, per)
+        run_ids = pad_ids(ids[lo:hi], pad, int(ids.max()) + 1)
+        k = shard_first(keys.learner_keys(root, jnp.asarray(run_ids)), on)
+        w = shard_first(pad_rows(np.asarray(winners[lo:hi], np.int32), pad), on)
+        p = shard_first(pad_rows(jax.tree.map(lambda x: x[lo:hi], params_b), pad), on)
+        pay, suc = jax.device_get(program(k, w, p))
+        pays.append(pay[:hi - lo])
+        sucs.append(suc[:hi - lo])
+    return np.concatenate(pays), np.concatenate(sucs)
+
+
+def warm_evaluate(result_like, *, devices=None, chunk_size=None, runs=None):
+    """Traces and compiles the greedy-test program of ``fqjax.evaluate`` for these
+    learners in a background thread, so that the test after training finds it ready
+    (the command line starts it before training: the compile overlaps the run).
+    ``result_like``: (config, env, num_learners, params broadcast to [N]). Returns the
+    thread."""
+    config, env, n, params_b = result_like
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    chunk_size = chunk_size or CHUNK_PER_DEVICE * len(devices)
+    runs = env.num_test_starts if runs is None else runs
+
+    def work():
+        program = test_program(config.structure(), env, devices, False, runs, 0)
+        sharding = NamedSharding(mesh(devices), PartitionSpec("learners"))
+        _, per = chunks(n, chunk_size)
+        m = padding(per, devices, per) + per
+        spec = lambda shape, dtype: jax.ShapeDtypeStruct(shape, dtype, sharding=sharding)  # noqa
+        args = (spec((m, 2), jnp.uint32), spec((m, 1, config.num_rules), jnp.int32),
+                jax.tree.map(lambda x: spec((m,) + np.shape(x)[1:], np.asarray(x).dtype),
+                             jax.device_get(params_b)))
+        program.lower(*args).compile()
+
+    thread = threading.Thread(target=work, daemon=True, name="fqjax-warm-evaluate")
+    thread.start()
+    return thread
+
+
+def evaluate(result: Result, fcs=None, env=None, *, runs: int | None = None,
+             first_run: int = 0, devices=None, chunk_size=None):
+    """Greedy test of each learner's FCS (default: ``best_fcs``) from every test start
+    of the env it was trained on (``result.env``; chase-ball: both poses), noise on.
+
+    Returns (payoff f32[N, runs], success bool[N, runs]). Run i (default: one per
+    test start, i = 0 .. num_test_starts - 1) starts from test start
+    ``i % num_test_starts`` with key ``fqjax.keys.test_key(learner_key, i)``;
+    ``runs`` and ``first_run`` pick other runs (e.g. ``first_run=2`` re-tests
+    chase-ball's two poses on fresh noise). Runs in chunks (default 512 learners
+    per device) split across the devices, so memory is bounded by the chunk.
+    """
+    env = resolve(result.env if env is None else env)
+    fcs = result.best_fcs if fcs is None else np.asarray(fcs)
+    if fcs.shape != result.best_fcs.shape:
+        raise ValueError(f"fcs must have shape {result.best_fcs.shape}, got {fcs.shape}")
+    runs = check_count("runs", runs)
+    if not isinstance(first_run, (int, np.integer)) or isinstance(first_run, bool) \
+            or not 0 <= first_run < 2 ** 30:
+        raise ValueError(f"first_run must be an int in [0, 2**30), got {first_run!r}")
+    devices = list(jax.local_devices() if devices is None else devices)
+    chunk_size = check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
+    params = result.params
+    if env is not result.env and params.env is not None and \
+            jax.tree.structure(params.env) != jax.tree.structure(env.params):
+        raise ValueError("evaluate: the env differs in kind from the one the result was "
+                         "trained on; its params do not fit")
+    pay, suc = evaluate_fcs(jnp.asarray(result.key), np.asarray(result.learner_ids),
+                            np.asarray(fcs)[:, None], params, result.config, env, devices,
+                            chunk_size, runs=runs, first_run=int(first_run))
+    return pay[:, 0], suc[:, 0]
+
+
+#: The first name of :func:`evaluate`, kept working. (pytest collects any ``test_*``
+#: function in a test module's namespace; ``__test__ = False`` keeps it out.)
+test_fcs = evaluate
+evaluate.__test__ = False

@@ -1,0 +1,240 @@
+"""``fqjax.train``: the paper's protocol for N learners of any environment.
+
+``train`` runs ``config.blocks`` blocks of ``config.trials_per_block`` trials for
+``num_learners`` independent learners. One compiled program plays one block for a
+chunk of learners (trials and steps inside it, :mod:`fqjax.population.programs`); a
+host loop calls it once per block and chunk, which is where progress is reported.
+Learner i's randomness is ``fold_in(key, learner_ids[i])`` (:mod:`fqjax.keys`), so its
+results depend only on its own id and params: not on N, the chunks or the devices.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fqjax import keys
+from fqjax.config import Config, Params
+from fqjax.defaults import default_config, default_params
+from fqjax.env.protocol import check_fits
+from fqjax.env.registry import resolve, spec
+from fqjax.learner.protocol import best_trial
+from fqjax.population import devices as device_setup
+from fqjax.population.evaluate import evaluate_fcs
+from fqjax.population.layout import (
+    CHUNK_PER_DEVICE,
+    chunks,
+    mesh,
+    pad_ids,
+    pad_rows,
+    padding,
+    shard_first,
+    shard_last,
+)
+from fqjax.population.params import broadcast_params, check_count, check_learner_ids
+from fqjax.population.programs import BlockOutput, programs
+from fqjax.results.result import Result
+
+
+class Chunk(NamedTuple):
+    """A chunk of learners on the devices: keys, state (learner-last), params."""
+
+    keys: Any
+    state: Any
+    params: Any
+    programs: tuple   # (init, block)
+
+
+def prepare(root, config: Config, params_b: Params, ids, env, devices=None, pad_to=None,
+            pad_from=None, state0=None) -> Chunk:
+    """Keys, initial state (learner-last) and params, padded and placed on the devices.
+
+    Learners are padded with extra ids to at least ``pad_to`` and to a whole
+    number of 16-lane vectors per device. ``state0`` (a learner-first
+    :class:`LearnerState` on the host) continues from that state instead of a fresh
+    one.
+    """
+    devices = list(jax.local_devices() if devices is None else devices)
+    if not devices:
+        raise ValueError("devices must name at least one device")
+    on = mesh(devices)
+    pad = padding(len(ids), devices, pad_to)
+    run_ids = pad_ids(ids, pad, pad_from)
+    run_params = pad_rows(params_b, pad)
+    progs = programs(config, env, devices)
+    learner_keys = shard_first(keys.learner_keys(root, jnp.asarray(run_ids)), on)
+    run_params = shard_first(run_params, on)
+    if state0 is None:
+        state = shard_last(progs[0](learner_keys, run_params), on)
+    else:
+        state = shard_last(jax.tree.map(lambda x: np.moveaxis(x, 0, -1),
+                                        pad_rows(state0, pad)), on)
+    return Chunk(learner_keys, state, run_params, progs)
+
+
+def train(key, config: Config | None = None, params: Params | None = None,
+          num_learners: int | None = None, env=None, *, learner_ids=None, devices=None,
+          chunk_size: int | None = None, pad_to: int | None = None,
+          callback: Callable[[int, BlockOutput], None] | None = None,
+          init: Result | None = None) -> Result:
+    """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
+
+    Args:
+      key: int seed or PRNG key, raw or typed (the root of every learner's key).
+      config: static structure and protocol (default ``fqjax.default_config(env)``;
+        for chase-ball that is ``Config()``).
+      params: numeric hyperparameters; each leaf a scalar (shared) or with shape
+        ``(num_learners,)`` (default ``default_params(config, env)``). Environment
+        numbers come from ``params.env`` (None: the env's own, ``env.params``).
+      num_learners: N (default 1, or init's).
+      env: the environment: an object with the protocol of :mod:`fqjax.env`, or a
+        name for :func:`fqjax.make_env` (default chase-ball); its ``max_steps`` is
+        the trial length.
+      learner_ids: i32[N] ids whose keys ``fold_in(key, id)`` the learners use
+        (default ``arange(N)``); learner i's results depend only on its id and
+        params. Equal ids give equal random numbers (paired comparisons across
+        configurations in one batch, as sweeps do).
+      devices: the devices to split the learners across (default: all local
+        devices; ``import fqjax`` gives a CPU one device per core when JAX has
+        not started yet). N is padded to a multiple of 16 x the device count
+        with extra learners whose results are dropped. Results do not depend on
+        the device count or on N.
+      chunk_size: learners per chunk (default 512 per device); chunks run one
+        after the other through the same compiled program. Results do not
+        depend on it.
+      pad_to: pad every chunk to at least this many learners, so that calls
+        with different ``num_learners`` share one compiled program (the sweep
+        runner's last, smaller chunk). Results do not depend on it.
+      callback: called as ``callback(block, BlockOutput)`` (NumPy) after each block.
+      init: a :class:`Result` (e.g. ``fqjax.load_result(path)``) to continue: runs
+        ``config.blocks`` more blocks from its final state, with its key, learner
+        ids, env and params (unless given), the trials numbered on from its last;
+        returns the whole history. Bit for bit the same as one run of the total
+        length with ``explore="constant"``. With an exploration schedule the first
+        run decayed over its own length; the new trials follow the schedule of the
+        total length, so such a continuation is not the same as one longer run.
+    """
+    root, config, params, n, ids, env, done = _arguments(key, config, params, num_learners,
+                                                         env, learner_ids, init)
+    params_b = broadcast_params(params, n, env)
+    devices = list(jax.local_devices() if devices is None else devices)
+    chunk_size = check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
+    pad_to = check_count("pad_to", pad_to)
+    device_setup.warn_if_one_device(devices)
+    # Learners run in chunks of at most chunk_size (all chunks the same shape, so
+    # one compiled program); each chunk's state stays on the devices.
+    bounds, per_chunk = chunks(n, chunk_size)
+    params_host = jax.device_get(params_b)
+    parts = [prepare(root, config, jax.tree.map(lambda x: x[lo:hi], params_host), ids[lo:hi],
+                     env, devices, pad_to=max(per_chunk, pad_to or 0),
+                     pad_from=int(ids.max()) + 1,
+                     state0=None if init is None else jax.tree.map(
+                         lambda x: np.asarray(x)[lo:hi], init.state))
+             for lo, hi in bounds]
+    outs = [] if init is None else [   # the history so far (its last block's FCSs are not kept)
+        BlockOutput(np.asarray(init.payoff), np.asarray(init.success), np.asarray(init.steps),
+                    None)]
+    parts, outs = _run_blocks(parts, bounds, config, done, outs, callback)
+    state = jax.tree.map(
+        lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
+                                    for x, (lo, hi) in zip(xs, bounds)]),
+        *[jax.device_get(part.state) for part in parts])
+    best_fcs, best_payoff = _best_of_last_block(outs[-1], root, ids, params_host, config, env,
+                                                devices, chunk_size)
+    cat = lambda name: np.concatenate([getattr(o, name) for o in outs], axis=1)  # noqa: E731
+    return Result(payoff=cat("payoff"), success=cat("success"), steps=cat("steps"),
+                  best_fcs=best_fcs, best_payoff=best_payoff, state=state, config=config,
+                  params=params_host, key=np.asarray(root), learner_ids=ids, env=env)
+
+
+def _arguments(key, config, params, num_learners, env, learner_ids, init):
+    """train's arguments checked and completed: (root key, config of the whole
+    protocol, params, N, learner ids, env, blocks already done)."""
+    if init is not None:
+        env = init.env if env is None else env
+        config = init.config if config is None else config   # blocks: how many more
+    env = resolve(env)
+    if config is None:
+        config = default_config(env)
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be fqjax.Config, got {type(config).__name__}")
+    done = 0
+    if init is not None:
+        key, num_learners, learner_ids, params, done = _continuation(
+            init, key, config, num_learners, learner_ids, params, env)
+        config = config.replace(blocks=done + config.blocks)
+    num_learners = check_count("num_learners", 1 if num_learners is None else num_learners,
+                               allow_none=False)
+    if params is None:
+        params = default_params(config, env)
+    root = keys.root_key(key)
+    check_fits(env, config)
+    return root, config, params, num_learners, check_learner_ids(learner_ids, num_learners), \
+        env, done
+
+
+def _run_blocks(parts, bounds, config: Config, done: int, outs, callback):
+    """Blocks ``done .. config.blocks - 1`` of every chunk; returns the chunks (their
+    final state) and the blocks' outputs (NumPy, learners first; the FCSs of the last
+    block only)."""
+    block_program = parts[0].programs[1]
+    for b in range(done, config.blocks):
+        ran = []
+        for i, part in enumerate(parts):
+            state, out = block_program(part.keys, part.state, jnp.int32(b), part.params)
+            parts[i] = part._replace(state=state)
+            ran.append(out)
+        host = [jax.device_get(tuple(o)) for o in ran]
+        out = BlockOutput(*(np.concatenate([h[i][:hi - lo] for (lo, hi), h in zip(bounds, host)])
+                            for i in range(4)))
+        if b < config.blocks - 1:
+            out = out._replace(winners=None)  # only the last block's FCSs are kept
+        outs.append(out)
+        if callback is not None:
+            callback(b, out)
+    return parts, outs
+
+
+def _best_of_last_block(last: BlockOutput, root, ids, params_host, config: Config, env,
+                        devices, chunk_size):
+    """Each learner's best FCS of the last block and its score: the trial payoff, or
+    (``best="retest"``) the mean payoff of a greedy re-test on its own runs."""
+    if config.best == "retest":
+        pay, _ = evaluate_fcs(root, ids, last.winners, params_host, config, env, devices,
+                              chunk_size, retest=True)
+        score = pay.mean(-1)
+    else:
+        score = last.payoff
+    best_j = best_trial(score)
+    rows = np.arange(len(ids))
+    return last.winners[rows, best_j], score[rows, best_j]
+
+
+def _continuation(init: Result, key, config: Config, num_learners, learner_ids, params, env):
+    """Checks that ``init`` can be continued with these arguments; returns (key,
+    num_learners, learner_ids, params, blocks done)."""
+    if not isinstance(init, Result):
+        raise TypeError(f"init must be a fqjax.Result (fqjax.load_result), got "
+                        f"{type(init).__name__}")
+    if config.structure() != init.config.structure():
+        raise ValueError("init: the config differs from the run's (only blocks and best may "
+                         f"change): {config} vs {init.config}")
+    if spec(env) != spec(resolve(init.env)):
+        raise ValueError(f"init: the env differs from the run's: {spec(env)} vs "
+                         f"{spec(resolve(init.env))}")
+    root = np.asarray(init.key)
+    if key is not None and not np.array_equal(np.asarray(keys.root_key(key)), root):
+        raise ValueError(f"init: key {key!r} differs from the run's root key {root.tolist()} "
+                         "(pass key=None to continue with it)")
+    n = init.num_learners
+    if num_learners not in (None, n):
+        raise ValueError(f"init: the run has {n} learners, num_learners = {num_learners}")
+    ids = np.asarray(init.learner_ids)
+    if learner_ids is not None and not np.array_equal(np.asarray(learner_ids), ids):
+        raise ValueError("init: learner_ids differ from the run's")
+    if init.payoff.shape[1] != init.config.num_trials:
+        raise ValueError(f"init: the run holds {init.payoff.shape[1]} trials, its config "
+                         f"{init.config.num_trials}")
+    return root, n, ids, init.params if params is None else params, init.config.blocks
