@@ -88,6 +88,22 @@ def test_train_on_cartpole_is_deterministic_across_n_and_chunks(cart):
     np.testing.assert_array_equal(chunked.best_fcs, r.best_fcs)
 
 
+def test_full_chunks_give_the_same_bits_as_small_ones():
+    """1024 learners in one chunk (512 per device) and 48 of them alone: the same bits.
+
+    Catches: the trainer's programs compiled without ``fqjax.xla_options`` (XLA:CPU
+    then sums CartPole's 81 rules over 512 learners in YNNPACK's order, not its own:
+    the q tables differ in the last bits and, over a protocol, decisions tip)."""
+    env = fqjax.make_env("CartPole-v1", max_steps=40)
+    config = fqjax.default_config(env, blocks=2, trials_per_block=2, selection="optimistic")
+    full = fqjax.train(0, config, None, 1024, env, chunk_size=1024)
+    ids = list(range(0, 1024, 1024 // 48))[:48]
+    alone = fqjax.train(0, config, None, len(ids), env, learner_ids=ids)
+    np.testing.assert_array_equal(alone.steps, full.steps[ids])
+    for a, b in zip(jax.tree.leaves(alone.state), jax.tree.leaves(full.state)):
+        np.testing.assert_array_equal(a, np.asarray(b)[ids])
+
+
 def test_cartpole_no_recompilation_and_vmap_over_env_params(cart):
     env, config, r = cart
     from fqjax.population.programs import programs as _programs

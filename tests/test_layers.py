@@ -10,7 +10,8 @@ ROOT = Path(__file__).resolve().parents[1] / "fqjax"
 
 #: Bottom to top; a module may import modules of its own layer or below.
 LAYERS = [
-    ("base", ["fqjax.core", "fqjax.files", "fqjax.plotting", "fqjax.version", "fqjax.testing"]),
+    ("base", ["fqjax.core", "fqjax.files", "fqjax.plotting", "fqjax.version", "fqjax.testing",
+              "fqjax.xla_options"]),
     ("portable", ["fqjax.portable"]),
     ("spec", ["fqjax.config", "fqjax.keys", "fqjax.defaults", "fqjax.env"]),
     ("learner", ["fqjax.learner"]),

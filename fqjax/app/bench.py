@@ -22,9 +22,10 @@ import numpy as np
 from fqjax.defaults import default_config, default_params
 from fqjax.env.registry import make_env
 from fqjax.files import write_json
+from fqjax.population.chunks import prepare
 from fqjax.population.layout import CHUNK_PER_DEVICE
 from fqjax.population.params import broadcast_params
-from fqjax.population.train import prepare, train
+from fqjax.population.train import train
 from fqjax.testing import reference
 
 

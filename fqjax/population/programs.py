@@ -24,6 +24,7 @@ from fqjax.core import ga, rng
 from fqjax.learner.protocol import greedy_test, protocol_trial
 from fqjax.learner.state import LearnerState, fired_dtype, init
 from fqjax.population.layout import mesh, to_last
+from fqjax.xla_options import compiler_options
 
 
 class BlockOutput(NamedTuple):
@@ -101,7 +102,9 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
                           in_specs=(first, state_spec, P(), first),
                           out_specs=(state_spec, BlockOutput(first, first, first, first)),
                           check_vma=False)
-    return (jax.jit(init_all), jax.jit(block, donate_argnums=(1,)))
+    options = compiler_options()   # batch-independent sums (fqjax.xla_options)
+    return (jax.jit(init_all, compiler_options=options),
+            jax.jit(block, donate_argnums=(1,), compiler_options=options))
 
 
 @functools.lru_cache(maxsize=64)
@@ -117,4 +120,5 @@ def test_program(config: Config, env, devices: tuple, retest: bool, runs: int,
 
     first = P("learners")
     return jax.jit(jax.shard_map(test_all, mesh=mesh(devices), in_specs=(first, first, first),
-                                 out_specs=(first, first), check_vma=False))
+                                 out_specs=(first, first), check_vma=False),
+                   compiler_options=compiler_options())

@@ -9,7 +9,7 @@ results depend only on its own id and params: not on N, the chunks or the device
 """
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -22,63 +22,21 @@ from fqjax.env.protocol import check_fits
 from fqjax.env.registry import resolve, spec
 from fqjax.learner.protocol import best_trial
 from fqjax.population import devices as device_setup
+from fqjax.population.chunks import prepare
 from fqjax.population.evaluate import evaluate_fcs
-from fqjax.population.layout import (
-    CHUNK_PER_DEVICE,
-    chunks,
-    mesh,
-    pad_ids,
-    pad_rows,
-    padding,
-    shard_first,
-    shard_last,
-)
+from fqjax.population.layout import CHUNK_PER_DEVICE, chunks
 from fqjax.population.params import broadcast_params, check_count, check_learner_ids
-from fqjax.population.programs import BlockOutput, programs
+from fqjax.population.programs import BlockOutput
+from fqjax.population.queue import QueueRun
 from fqjax.results.result import Result
-
-
-class Chunk(NamedTuple):
-    """A chunk of learners on the devices: keys, state (learner-last), params."""
-
-    keys: Any
-    state: Any
-    params: Any
-    programs: tuple   # (init, block)
-
-
-def prepare(root, config: Config, params_b: Params, ids, env, devices=None, pad_to=None,
-            pad_from=None, state0=None) -> Chunk:
-    """Keys, initial state (learner-last) and params, padded and placed on the devices.
-
-    Learners are padded with extra ids to at least ``pad_to`` and to a whole
-    number of 16-lane vectors per device. ``state0`` (a learner-first
-    :class:`LearnerState` on the host) continues from that state instead of a fresh
-    one.
-    """
-    devices = list(jax.local_devices() if devices is None else devices)
-    if not devices:
-        raise ValueError("devices must name at least one device")
-    on = mesh(devices)
-    pad = padding(len(ids), devices, pad_to)
-    run_ids = pad_ids(ids, pad, pad_from)
-    run_params = pad_rows(params_b, pad)
-    progs = programs(config, env, devices)
-    learner_keys = shard_first(keys.learner_keys(root, jnp.asarray(run_ids)), on)
-    run_params = shard_first(run_params, on)
-    if state0 is None:
-        state = shard_last(progs[0](learner_keys, run_params), on)
-    else:
-        state = shard_last(jax.tree.map(lambda x: np.moveaxis(x, 0, -1),
-                                        pad_rows(state0, pad)), on)
-    return Chunk(learner_keys, state, run_params, progs)
 
 
 def train(key, config: Config | None = None, params: Params | None = None,
           num_learners: int | None = None, env=None, *, learner_ids=None, devices=None,
           chunk_size: int | None = None, pad_to: int | None = None,
           callback: Callable[[int, BlockOutput], None] | None = None,
-          init: Result | None = None) -> Result:
+          init: Result | None = None, stepping: str = "lockstep",
+          lanes: int | None = None) -> Result:
     """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
 
     Args:
@@ -115,7 +73,21 @@ def train(key, config: Config | None = None, params: Params | None = None,
         length with ``explore="constant"``. With an exploration schedule the first
         run decayed over its own length; the new trials follow the schedule of the
         total length, so such a continuation is not the same as one longer run.
+      stepping: ``"lockstep"`` (default): a chunk's learners run each trial together,
+        a trial's loop ending with its slowest learner. ``"lanes"``: learners never
+        wait (:mod:`fqjax.population.lanes`): each device steps ``lanes`` learners
+        (default 128, rounded up to 16), each through its own trials, and a lane whose
+        learner is done takes the next one of the queue; ``chunk_size`` and ``pad_to``
+        do not apply. The same trials on the same random streams, bit for bit: every
+        trial's payoff, success and steps, the best FCS and the final state equal
+        lockstep's, whatever ``lanes``, N or the devices. Faster where trials end at
+        different times (CartPole-v1: 6.6x), slower where they end together
+        (docs/speed.md). Callbacks come once every
+        learner has finished the block.
     """
+    if stepping not in ("lockstep", "lanes"):
+        raise ValueError(f"stepping must be 'lockstep' or 'lanes', got {stepping!r}")
+    lanes = check_count("lanes", lanes)
     root, config, params, n, ids, env, done = _arguments(key, config, params, num_learners,
                                                          env, learner_ids, init)
     params_b = broadcast_params(params, n, env)
@@ -127,26 +99,44 @@ def train(key, config: Config | None = None, params: Params | None = None,
     # one compiled program); each chunk's state stays on the devices.
     bounds, per_chunk = chunks(n, chunk_size)
     params_host = jax.device_get(params_b)
-    parts = [prepare(root, config, jax.tree.map(lambda x: x[lo:hi], params_host), ids[lo:hi],
-                     env, devices, pad_to=max(per_chunk, pad_to or 0),
-                     pad_from=int(ids.max()) + 1,
-                     state0=None if init is None else jax.tree.map(
-                         lambda x: np.asarray(x)[lo:hi], init.state))
-             for lo, hi in bounds]
     outs = [] if init is None else [   # the history so far (its last block's FCSs are not kept)
         BlockOutput(np.asarray(init.payoff), np.asarray(init.success), np.asarray(init.steps),
                     None)]
-    parts, outs = _run_blocks(parts, bounds, config, done, outs, callback)
-    state = jax.tree.map(
-        lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
-                                    for x, (lo, hi) in zip(xs, bounds)]),
-        *[jax.device_get(part.state) for part in parts])
-    best_fcs, best_payoff = _best_of_last_block(outs[-1], root, ids, params_host, config, env,
+    state0 = None if init is None else jax.tree.map(np.asarray, init.state)
+    if stepping == "lanes":
+        out, state = _run_queue(root, config, params_host, ids, env, devices, state0, done,
+                                lanes, callback)
+        outs.append(out)
+        tpb = config.trials_per_block
+        last = BlockOutput(out.payoff[:, -tpb:], out.success[:, -tpb:], out.steps[:, -tpb:],
+                           out.winners)
+    else:
+        parts = [prepare(root, config, jax.tree.map(lambda x: x[lo:hi], params_host),
+                         ids[lo:hi], env, devices, pad_to=max(per_chunk, pad_to or 0),
+                         pad_from=int(ids.max()) + 1,
+                         state0=None if state0 is None else jax.tree.map(lambda x: x[lo:hi],
+                                                                         state0))
+                 for lo, hi in bounds]
+        parts, outs = _run_blocks(parts, bounds, config, done, outs, callback)
+        state = jax.tree.map(
+            lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
+                                        for x, (lo, hi) in zip(xs, bounds)]),
+            *[jax.device_get(part.state) for part in parts])
+        last = outs[-1]
+    best_fcs, best_payoff = _best_of_last_block(last, root, ids, params_host, config, env,
                                                 devices, chunk_size)
     cat = lambda name: np.concatenate([getattr(o, name) for o in outs], axis=1)  # noqa: E731
     return Result(payoff=cat("payoff"), success=cat("success"), steps=cat("steps"),
                   best_fcs=best_fcs, best_payoff=best_payoff, state=state, config=config,
                   params=params_host, key=np.asarray(root), learner_ids=ids, env=env)
+
+
+def _run_queue(root, config, params_host, ids, env, devices, state0, done, lanes, callback):
+    """Learners that never wait (:mod:`fqjax.population.queue`): every trial from block
+    ``done`` on; returns (their BlockOutput with the last block's FCSs, final state)."""
+    run = QueueRun(root, config, params_host, ids, env, devices, state0=state0,
+                   first_trial=done * config.trials_per_block, lanes_per_device=lanes)
+    return run.results(run.run(callback))
 
 
 def _arguments(key, config, params, num_learners, env, learner_ids, init):

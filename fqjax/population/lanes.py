@@ -1,0 +1,374 @@
+"""Learners that never wait: per-learner trials on lanes refilled from a queue.
+
+Each device holds ``L`` *lanes* and a *queue* of the learners it runs. A lane is one
+learner somewhere in its protocol: in trial ``t``, at step ``carry.steps`` of it.
+One *tick* steps every lane once (:func:`fqjax.learner.trial.step`); a lane whose
+trial has just ended (terminal, or at the time limit) keeps the trial's payoff,
+success, steps (and in the last block its FCS) in its own history and begins its
+next trial at once (:func:`~fqjax.learner.trial.end` then
+:func:`~fqjax.learner.trial.begin`, with the trial's own random numbers, start and
+exploration rate). A lane whose learner has finished its whole protocol waits; once
+enough lanes wait (or the tick budget is spent) the device writes their learners'
+histories and final states out to the queue-sized record and gives those lanes the
+next learners of the queue. So no learner waits for another's trial, block or
+chunk; the device runs until its queue is empty and its last lane done.
+
+Two loops: the inner one ticks and touches only lane-sized arrays; the outer one
+flushes and refills, the only place that writes queue-sized arrays (a queue-sized
+buffer in the inner loop made XLA copy it every tick).
+
+Every lane computes exactly what the lockstep trainer computes for its learner: the
+same functions on the same random streams (keyed by learner, trial and step:
+:mod:`fqjax.keys`), only at other ticks; ``tests/test_lanes.py`` compares the two.
+The host runs the device loop in *segments* of at most ``ticks`` ticks, so it can
+report progress and call block callbacks between them.
+"""
+from __future__ import annotations
+
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import PartitionSpec as P
+
+from fqjax import keys
+from fqjax.config import Config
+from fqjax.env import calls
+from fqjax.learner import schedules
+from fqjax.learner.randoms import draw_trial, step_uniforms
+from fqjax.learner.state import LearnerState
+from fqjax.learner.trial import Carry, Context, begin, end, step
+from fqjax.population.layout import mesh, to_last
+from fqjax.xla_options import compiler_options
+
+
+class History(NamedTuple):
+    """A lane's record of its learner's trials (lane axis last)."""
+
+    payoff: Any    # f32[trials, L]
+    success: Any   # bool[trials, L]
+    steps: Any     # i32[trials, L]
+    winners: Any   # i32[trials_per_block, rules, L] the FCSs of the last block
+
+
+class Lanes(NamedTuple):
+    """The lanes of one device, every leaf with the lane axis last."""
+
+    learner: LearnerState   # the lane's learner between trials (winners i32)
+    ctx: Context            # what its current trial fixed at its start
+    carry: Carry            # where its current trial is
+    key: Any                # u32[2, L] the learner's key
+    params: Any             # Params [L] the learner's params
+    params_t: Any           # Params [L] the params of its current trial (schedule applied)
+    k_ga: Any               # u32[2, L] the trial's GA key (ga_period="step")
+    t: Any                  # i32[L] the current trial
+    slot: Any               # i32[L] the learner's place in the queue (-1: idle)
+    history: History
+
+
+class Record(NamedTuple):
+    """What the device keeps of its queue's learners (learner axis last, Q)."""
+
+    payoff: Any        # f32[trials, Q] each trial's payoff (trials run in this call)
+    success: Any       # bool[trials, Q]
+    steps: Any         # i32[trials, Q]
+    winners: Any       # i32[trials_per_block, rules, Q] the FCSs of the last block
+    state: LearnerState  # the final state (winners i32)
+    done: Any          # bool[Q] the learner has finished
+
+
+def _where(mask, new, old):
+    """Per lane: ``new`` where ``mask`` (bool[L]) holds, else ``old`` (pytrees)."""
+    return jax.tree.map(lambda a, b: jnp.where(mask, a, b), new, old)
+
+
+def _take(tree, index):
+    """The queue entries ``index`` (i32[L]) of every leaf (learner axis last)."""
+    return jax.tree.map(lambda x: jnp.take(x, index, axis=-1, mode="clip"), tree)
+
+
+def _buffered(pred, fn):
+    """``fn()`` computed into buffers: inside a ``cond`` on ``pred`` (zeros if false),
+    which XLA does not fuse through."""
+    def zeros():
+        return jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(fn))
+    return jax.lax.cond(pred, fn, zeros)
+
+
+def _start(rand, t, params, config: Config, env):
+    """Each lane's start state for its own trial ``t`` (i32[L])."""
+    if config.start == "random":
+        return calls.random_start(env, rand.k_start, params.env, 1)
+    index = t % env.num_test_starts
+    return calls.vmap_trailing(env.test_start, 1, -1)(index, rand.k_start, params.env)
+
+
+def _begin(lanes: Lanes, mask, config: Config, env) -> Lanes:
+    """Lanes ``mask`` begin their trial ``lanes.t``: its random numbers from the trial
+    key, its start, the exploration rate of trial t, the GA's winners, the reset."""
+    tkey = keys.trial_key(lanes.key, lanes.t)
+    # The trial's keys and random numbers as buffers (a ``cond`` bounds XLA's fusion;
+    # XLA:CPU drops optimization barriers): else XLA fuses the hashes into each of
+    # their consumers (the winners' one-hot, each table's column) and recomputes them
+    # per action and table (2.7 ms instead of 15 us for 64 chase-ball lanes).
+    # The exploration schedule's cos likewise: fused into the winners' one-hot it made
+    # that loop scalar (a libm call).
+    tkey, rand, k_ga, params_t = _buffered(jnp.any(mask), lambda: (
+        tkey, draw_trial(tkey, config, env), keys.trial_keys(tkey)[0],
+        schedules.at_trial(lanes.params, lanes.t, config)))
+    start = _start(rand, lanes.t, lanes.params, config, env)
+    ctx, carry = begin(rand, lanes.learner, start, params_t, config, env)
+    return lanes._replace(ctx=_where(mask, ctx, lanes.ctx), carry=_where(mask, carry, lanes.carry),
+                          params_t=_where(mask, params_t, lanes.params_t),
+                          k_ga=_where(mask, k_ga, lanes.k_ga))
+
+
+def _end_trials(lanes: Lanes, ended, first: int, config: Config, env) -> Lanes:
+    """The lanes whose trial ended: the tables written back, the trial kept in the
+    lane's history, the next trial begun (unless the protocol is over)."""
+    state, out = end(lanes.ctx, lanes.carry, lanes.learner, lanes.params_t, config, env)
+    lanes = lanes._replace(learner=_where(ended, state, lanes.learner))
+    h, n = lanes.history, lanes.t.shape[0]
+    lane = jnp.arange(n)
+    row = jnp.where(ended, lanes.t - first, h.payoff.shape[0])         # out of range: dropped
+    last = lanes.t - (config.num_trials - config.trials_per_block)
+    wrow = jnp.where(ended & (last >= 0), last, h.winners.shape[0])
+    rules = jnp.arange(out.winners.shape[0])[:, None]
+    h = History(payoff=h.payoff.at[row, lane].set(out.payoff, mode="drop"),
+                success=h.success.at[row, lane].set(jnp.asarray(out.success, bool), mode="drop"),
+                steps=h.steps.at[row, lane].set(out.steps, mode="drop"),
+                winners=h.winners.at[wrow[None, :], rules, lane[None, :]].set(out.winners,
+                                                                              mode="drop"))
+    lanes = lanes._replace(t=lanes.t + ended.astype(jnp.int32), history=h)
+    return _begin(lanes, ended & (lanes.t < config.num_trials), config, env)
+
+
+def _tick(lanes: Lanes, config: Config, env) -> Lanes:
+    """Every lane in a trial steps once (a lane whose trial has ended waits: its
+    tables frozen by the step, its env state and done flag here)."""
+    busy = (lanes.slot >= 0) & (lanes.t < config.num_trials)
+    over = lanes.carry.done | (lanes.carry.steps >= env.max_steps)
+    live = busy & ~over
+    carry = lanes.carry._replace(done=lanes.carry.done | ~live)
+    carry = step(lanes.ctx, carry.steps, carry, lambda s: step_uniforms(lanes.k_ga, s, config),
+                 lanes.params_t, config, env)
+    return lanes._replace(carry=carry._replace(
+        done=jnp.where(live, carry.done, lanes.carry.done),
+        env_state=_where(live, carry.env_state, lanes.carry.env_state)))
+
+
+def _ended(lanes: Lanes, config: Config, env):
+    """The lanes whose trial has ended (terminal or at the time limit)."""
+    busy = (lanes.slot >= 0) & (lanes.t < config.num_trials)
+    return busy & (lanes.carry.done | (lanes.carry.steps >= env.max_steps))
+
+
+def _flush(lanes: Lanes, record: Record, queue, next_slot, config: Config, env):
+    """Lanes whose learner has finished write its history and final state to the
+    record and take the next learners of the queue (or fall idle)."""
+    q = record.done.shape[0]
+    finished = (lanes.slot >= 0) & (lanes.t >= config.num_trials)
+    col = jnp.where(finished, lanes.slot, q)                  # q: dropped
+    h = lanes.history
+    record = record._replace(
+        payoff=record.payoff.at[:, col].set(h.payoff, mode="drop"),
+        success=record.success.at[:, col].set(h.success, mode="drop"),
+        steps=record.steps.at[:, col].set(h.steps, mode="drop"),
+        winners=record.winners.at[..., col].set(h.winners, mode="drop"),
+        state=jax.tree.map(lambda out, x: out.at[..., col].set(x, mode="drop"), record.state,
+                           lanes.learner),
+        done=record.done.at[col].set(True, mode="drop"))
+    free = finished | ((lanes.slot < 0) & (next_slot < q))
+    new_slot = next_slot + jnp.cumsum(free.astype(jnp.int32)) - 1
+    takes = free & (new_slot < q)
+    next_slot = jnp.minimum(next_slot + jnp.sum(free.astype(jnp.int32)), q)
+    key, params, learner, t0 = queue
+    loaded = lanes._replace(key=_take(key, new_slot), params=_take(params, new_slot),
+                            learner=_take(learner, new_slot), t=jnp.full_like(lanes.t, t0))
+    lanes = _where(takes, loaded, lanes)._replace(
+        slot=jnp.where(takes, new_slot, jnp.where(finished, -1, lanes.slot)))
+    return _begin(lanes, takes, config, env), record, next_slot
+
+
+def empty_lanes(num_lanes: int, queue, trials: int, config: Config, env) -> Lanes:
+    """The lanes of a device before its first learners (every leaf filled from queue
+    entry 0, so that idle lanes compute finite numbers; slot -1)."""
+    key, params, learner, t0 = queue
+    zero = jnp.zeros((num_lanes,), jnp.int32)
+    history = History(payoff=jnp.zeros((trials, num_lanes), jnp.float32),
+                      success=jnp.zeros((trials, num_lanes), bool),
+                      steps=jnp.zeros((trials, num_lanes), jnp.int32),
+                      winners=jnp.zeros((config.trials_per_block, config.num_rules, num_lanes),
+                                        jnp.int32))
+    lanes = Lanes(learner=_take(learner, zero), ctx=None, carry=None, key=_take(key, zero),
+                  params=_take(params, zero), params_t=_take(params, zero),
+                  k_ga=_take(key, zero), t=jnp.full((num_lanes,), t0, jnp.int32),
+                  slot=jnp.full((num_lanes,), -1, jnp.int32), history=history)
+    rand = draw_trial(keys.trial_key(lanes.key, lanes.t), config, env)
+    start = _start(rand, lanes.t, lanes.params, config, env)
+    ctx, carry = begin(rand, lanes.learner, start, lanes.params, config, env)
+    return lanes._replace(ctx=ctx, carry=carry)
+
+
+def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: int,
+                config: Config, env):
+    """Up to ``ticks`` ticks of one device, or until its queue is empty and its lanes
+    idle; returns (lanes, record, next_slot).
+
+    The inner loop only steps (the same step as the lockstep trainer's); it stops once
+    an eighth of the busy lanes have ended their trial (or all of them have). The outer
+    loop then ends those trials and begins the next ones together (the work of a
+    trial's end and start is the same for one lane or all, so it is shared; a lane
+    waits a few ticks between its trials), and every eighth learner that has finished
+    its protocol, flushes and refills."""
+    q, n = record.done.shape[0], lanes.slot.shape[0]
+    wait = max(1, n // 8)
+
+    def inner(budget, lanes):
+        def cond(c):
+            k, ln = c
+            busy = jnp.sum(((ln.slot >= 0) & (ln.t < config.num_trials)).astype(jnp.int32))
+            ended = jnp.sum(_ended(ln, config, env).astype(jnp.int32))
+            return (k < budget) & (busy > 0) & (ended < jnp.minimum(wait, busy))
+        return jax.lax.while_loop(cond, lambda c: (c[0] + 1, _tick(c[1], config, env)),
+                                  (jnp.int32(0), lanes))
+
+    def outer_cond(loop):
+        k, lanes, _, nxt = loop
+        return (k < ticks) & (jnp.any(lanes.slot >= 0) | (nxt < q))
+
+    def outer_body(loop):
+        k, lanes, record, nxt = loop
+        ended = _ended(lanes, config, env)
+        lanes = jax.lax.cond(jnp.any(ended), lambda: _end_trials(lanes, ended, first, config,
+                                                                 env), lambda: lanes)
+        waiting = (lanes.slot >= 0) & (lanes.t >= config.num_trials)
+        busy = (lanes.slot >= 0) & (lanes.t < config.num_trials)
+        flush = (jnp.sum(waiting.astype(jnp.int32)) >= wait) | ~jnp.any(busy) | jnp.any(
+            (lanes.slot < 0) & (nxt < q))
+        lanes, record, nxt = jax.lax.cond(
+            flush, lambda: _flush(lanes, record, queue, nxt, config, env),
+            lambda: (lanes, record, nxt))
+        used, lanes = inner(ticks - k, lanes)
+        return k + jnp.maximum(used, 1), lanes, record, nxt
+
+    k, lanes, record, next_slot = jax.lax.while_loop(
+        outer_cond, outer_body, (jnp.int32(0), lanes, record, next_slot))
+    ended = _ended(lanes, config, env)
+    lanes = jax.lax.cond(jnp.any(ended), lambda: _end_trials(lanes, ended, first, config, env),
+                         lambda: lanes)
+    lanes, record, next_slot = _flush(lanes, record, queue, next_slot, config, env)
+    return lanes, record, next_slot
+
+
+def _last(tree):
+    """Per leaf: split the last (learner) axis across the mesh."""
+    return jax.tree.map(lambda x: P(*([None] * (x.ndim - 1)), "learners"), tree)
+
+
+def _local(tree, spec, n: int):
+    """Abstract per-device shapes of ``tree`` split over n devices by ``spec`` (one
+    PartitionSpec for every leaf, or a tree of them)."""
+    leaves, structure = jax.tree.flatten(tree)
+    specs = [spec] * len(leaves) if isinstance(spec, P) else jax.tree.leaves(
+        spec, is_leaf=lambda x: isinstance(x, P))
+
+    def one(x, sp):
+        axes = tuple(sp) + (None,) * (len(x.shape) - len(sp))
+        return jax.ShapeDtypeStruct(tuple(d // n if a == "learners" else d
+                                          for d, a in zip(x.shape, axes)), x.dtype)
+    return jax.tree.unflatten(structure, [one(x, sp) for x, sp in zip(leaves, specs)])
+
+
+def _sharded(fn, devices, args, in_specs, donate=()):
+    """``fn`` as one program per device (``shard_map``), its output split along the
+    last axis, jitted (``args``: example arguments, for the output's shapes)."""
+    n = len(devices)
+    out = jax.eval_shape(fn, *[_local(a, sp, n) for a, sp in zip(args, in_specs)])
+    return jax.jit(jax.shard_map(fn, mesh=mesh(devices), in_specs=in_specs,
+                                 out_specs=_last(out), check_vma=False),
+                   donate_argnums=donate, compiler_options=compiler_options())
+
+
+@functools.lru_cache(maxsize=64)
+def lane_functions(config: Config, env, num_lanes: int, queue_size: int, first: int):
+    """The per-device (start, segment) functions of ``num_lanes`` lanes and a queue of
+    ``queue_size`` learners, for trials ``first ..`` of ``config``'s protocol.
+
+    ``start(keys, params, state)`` (the queue: keys ``u32[Q, 2]`` and params
+    learner-first, the initial state learner-last) gives (lanes, record,
+    next_slot); ``segment(lanes, record, next_slot, keys, params, state, ticks)``
+    runs up to ``ticks`` ticks."""
+    trials = config.num_trials - first
+
+    def queue_of(learner_keys, params, state):
+        state = state.replace(winners=state.winners.astype(jnp.int32))
+        return learner_keys.T, to_last(params), state, first
+
+    def start(learner_keys, params, state, centers):
+        config_ = _CentersGiven(config, centers)
+        queue = queue_of(learner_keys, params, state)
+        q = queue_size
+        record = Record(payoff=jnp.zeros((trials, q), jnp.float32),
+                        success=jnp.zeros((trials, q), bool),
+                        steps=jnp.zeros((trials, q), jnp.int32),
+                        winners=jnp.zeros((config.trials_per_block, config.num_rules, q),
+                                          jnp.int32),
+                        state=queue[2], done=jnp.zeros((q,), bool))
+        lanes = empty_lanes(num_lanes, queue, trials, config_, env)
+        return lanes, record, jnp.zeros((1,), jnp.int32)
+
+    def segment(lanes, record, next_slot, learner_keys, params, state, ticks, centers):
+        queue = queue_of(learner_keys, params, state)
+        lanes, record, nxt = run_segment(lanes, record, queue, next_slot[0], ticks, first,
+                                         _CentersGiven(config, centers), env)
+        return lanes, record, nxt[None]
+
+    return start, segment
+
+
+class _CentersGiven:
+    """``config`` with its partition centres given as the program's arguments.
+
+    As constants of the program, XLA:CPU rewrites the memberships' divisions by
+    constant widths (Eq. 2's ramps) into multiplications by their reciprocals, which
+    round differently: measured on one device, q differed from the lockstep
+    trainer's in the last float32 bit. As arguments the divisions stay divisions, as
+    in the lockstep program, and the two give the same bits."""
+
+    def __init__(self, config: Config, centers):
+        self._config, self.centers = config, centers
+
+    def __getattr__(self, name):
+        return getattr(self._config, name)
+
+
+def centers_argument(config: Config):
+    """The partition centres as the lane programs' last argument."""
+    return tuple(np.asarray(c, np.float32) for c in config.centers)
+
+
+_CACHE: dict = {}
+
+
+def lane_programs(config: Config, env, devices: tuple, num_lanes: int, queue_size: int,
+                  first: int, example):
+    """The jitted (start, segment) of :func:`lane_functions`, one program per device;
+    ``example``: (keys, params, state) of the whole queue (for the shapes)."""
+    key = (config, env, devices, num_lanes, queue_size, first, jax.tree.structure(example),
+           tuple((x.shape, str(x.dtype)) for x in jax.tree.leaves(example)))
+    if key not in _CACHE:
+        if len(_CACHE) >= 64:                      # bounded, like the other program caches
+            _CACHE.pop(next(iter(_CACHE)))
+        start, segment = lane_functions(config, env, num_lanes, queue_size, first)
+        centers = centers_argument(config)
+        in_start = (P("learners"), P("learners"), _last(example[2]), P())
+        start_p = _sharded(start, devices, (*example, centers), in_start)
+        lanes, record, nxt = jax.eval_shape(start_p, *example, centers)
+        in_segment = (_last(lanes), _last(record), P("learners"), *in_start[:3], P(), P())
+        _CACHE[key] = (start_p, _sharded(segment, devices,
+                                         (lanes, record, nxt, *example, jnp.int32(0), centers),
+                                         in_segment, donate=(0, 1)))
+    return _CACHE[key]

@@ -1,0 +1,128 @@
+"""The host side of learners that never wait: the learners queued on the devices, the
+segments of the device loop, block callbacks, and the results in learner order
+(:mod:`fqjax.population.lanes` is the device side)."""
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import numpy as np
+
+from fqjax.config import Config
+from fqjax.population.chunks import prepare
+from fqjax.population.lanes import centers_argument, lane_programs
+from fqjax.population.layout import LANES, pad_ids, pad_rows, padding
+from fqjax.population.programs import BlockOutput
+
+#: Lanes per device by default (``fqjax bench``; the tail of a run, where the queue
+#: is empty and the last learners finish, costs less with fewer lanes).
+LANES_PER_DEVICE = 128
+#: Ticks per segment of the device loop (between two looks of the host).
+SEGMENT_TICKS = 2000
+
+
+class QueueRun:
+    """The learners of one ``train`` call queued on the devices, in device order:
+    device d's queue holds learners d, d + D, d + 2D, ... (so each device gets a
+    share of every part of a sweep), padded to a whole number of 16-lane vectors."""
+
+    def __init__(self, root, config: Config, params_host, ids, env, devices, state0=None,
+                 first_trial: int = 0, lanes_per_device: int | None = None):
+        self.n, self.devices = len(ids), tuple(devices)
+        d = len(self.devices)
+        pad = padding(self.n, self.devices)
+        self.q = (self.n + pad) // d
+        # position p = device * Q + j holds learner j * D + device
+        self.order = np.arange(self.n + pad).reshape(self.q, d).T.reshape(-1)
+        run_ids = pad_ids(ids, pad, int(ids.max()) + 1)[self.order]
+        run_params = jax.tree.map(lambda x: x[self.order], pad_rows(params_host, pad))
+        state = None if state0 is None else jax.tree.map(lambda x: x[self.order],
+                                                         pad_rows(state0, pad))
+        self.chunk = prepare(root, config, run_params, run_ids, env, self.devices,
+                             state0=state)
+        lanes = LANES_PER_DEVICE if lanes_per_device is None else lanes_per_device
+        self.lanes = min(-(-lanes // LANES) * LANES, self.q)
+        self.config, self.first = config, first_trial
+        example = (self.chunk.keys, self.chunk.params, self.chunk.state)
+        self.start, self.segment = lane_programs(config, env, self.devices, self.lanes, self.q,
+                                                 first_trial, example)
+
+    def run(self, callback: Callable | None = None, ticks: int | None = None):
+        """Runs every queued learner through trials ``first_trial ..``; calls
+        ``callback(block, BlockOutput)`` once every learner has finished the block.
+        Returns the device record (learner order restored by :meth:`results`).
+        ``ticks``: per segment (default ``SEGMENT_TICKS``)."""
+        ticks = SEGMENT_TICKS if ticks is None else ticks
+        c = self.chunk
+        centers = centers_argument(self.config)
+        lanes, record, nxt = self.start(c.keys, c.params, c.state, centers)
+        tpb = self.config.trials_per_block
+        reported = self.first // tpb
+        while True:
+            lanes, record, nxt = self.segment(lanes, record, nxt, c.keys, c.params, c.state,
+                                              np.int32(ticks), centers)
+            done, slot, t = jax.device_get((record.done, lanes.slot, lanes.t))
+            if callback is not None:
+                trials = self._trials_done(done, slot, t)
+                for b in range(reported, (self.first + int(trials.min())) // tpb):
+                    callback(b, self._block(record, lanes, b))
+                    reported = b + 1
+            if done[self._back][:self.n].all():
+                if callback is not None:
+                    for b in range(reported, self.config.blocks):
+                        callback(b, self._block(record, lanes, b))
+                return record
+            if (slot < 0).all() and (jax.device_get(nxt) >= self.q).all():
+                missing = np.flatnonzero(~done[self._back][:self.n])
+                raise RuntimeError(f"fqjax: every lane is idle and the queue is empty, but "
+                                   f"learners {missing[:8].tolist()} never finished "
+                                   "(a bug in fqjax.population.lanes)")
+
+    @property
+    def _back(self):
+        """Device position of each learner (inverse of ``order``)."""
+        back = np.empty_like(self.order)
+        back[self.order] = np.arange(self.order.size)
+        return back
+
+    def _trials_done(self, done, slot, t):
+        """Trials each (real) learner has finished: all if done, its lane's ``t`` if in
+        a lane, none yet if still queued."""
+        per_device = len(slot) // len(self.devices)
+        trials = np.where(done, self.config.num_trials, self.first)
+        for lane, s in enumerate(slot):
+            if s >= 0:
+                trials[(lane // per_device) * self.q + s] = t[lane]
+        return trials[self._back][:self.n] - self.first
+
+    def _learners(self, x):
+        """A device-ordered array (learner axis last) in learner order, learner axis
+        first, padding dropped."""
+        return np.moveaxis(np.asarray(x), -1, 0)[self._back][:self.n]
+
+    def _block(self, record, lanes, b: int) -> BlockOutput:
+        """Block b of every learner: from the record, or its lane's history."""
+        tpb = self.config.trials_per_block
+        rows = slice(b * tpb - self.first, (b + 1) * tpb - self.first)
+        rec, hist, slot = jax.device_get(((record.payoff[rows], record.success[rows],
+                                           record.steps[rows]),
+                                          (lanes.history.payoff[rows], lanes.history.success[rows],
+                                           lanes.history.steps[rows]), lanes.slot))
+        per_device = len(slot) // len(self.devices)
+        out = []
+        for r, h in zip(rec, hist):
+            r = np.array(r)
+            for lane, s in enumerate(slot):
+                if s >= 0:
+                    r[:, (lane // per_device) * self.q + s] = h[:, lane]
+            out.append(self._learners(r))
+        return BlockOutput(*out, None)
+
+    def results(self, record):
+        """(BlockOutput of every trial run, with the last block's FCSs
+        [N, trials_per_block, rules]; the final LearnerState learner-first, winners u8)."""
+        host = jax.device_get(record)
+        out = BlockOutput(self._learners(host.payoff), self._learners(host.success),
+                          self._learners(host.steps), self._learners(host.winners))
+        state = jax.tree.map(self._learners, host.state)
+        return out, state.replace(winners=state.winners.astype(np.uint8))

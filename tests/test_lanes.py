@@ -1,0 +1,144 @@
+"""Learners that never wait (``fqjax.train(..., stepping="lanes")``): per-learner trials
+on lanes refilled from a queue give the lockstep trainer's trials, learner by learner,
+whatever the lanes, N or devices; callbacks and continuations keep their meaning."""
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import fqjax
+from _optional import require
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_user_env import Reach  # noqa: E402
+
+BASE = dict(blocks=2, trials_per_block=3)
+DECISIONS = ("payoff", "success", "steps", "best_fcs", "best_payoff")
+
+
+def _same_trials(a, b, what):
+    """Every decision and the final state, bit for bit (floats included)."""
+    for name in DECISIONS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{what} {name}")
+    for name in ("q", "dq", "fitness", "winners", "fired"):
+        np.testing.assert_array_equal(getattr(a.state, name), getattr(b.state, name),
+                                      err_msg=f"{what} state.{name}")
+
+
+CASES = {
+    "chase_ball paper": ("chase_ball", {}, dict(selection="paper")),
+    "chase_ball optimistic": ("chase_ball", {}, dict(selection="optimistic")),
+    "chase_ball egreedy ga_period=step": ("chase_ball", {}, dict(selection="egreedy",
+                                                                 ga_period="step")),
+    "chase_ball xcs random starts": ("chase_ball", {}, dict(selection="xcs", start="random")),
+    "CartPole-v1": ("CartPole-v1", dict(max_steps=60), dict(selection="optimistic")),
+    "MountainCar-v0": ("MountainCar-v0", dict(max_steps=80), dict(selection="optimistic",
+                                                                  sets_per_input=4)),
+    "Acrobot-v1": ("Acrobot-v1", dict(max_steps=40), dict(selection="optimistic",
+                                                          sets_per_input=2)),
+    "user env": ("reach", {}, dict(selection="optimistic")),
+}
+
+
+def _env(name, kw):
+    if name == "reach":
+        return Reach()
+    if name != "chase_ball":
+        require("gymnax")
+    return fqjax.make_env(name, **kw)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_lanes_give_the_lockstep_trials(case):
+    """37 learners on 16 lanes (one device: the queue refills every lane twice), the
+    whole protocol: every trial's payoff, success and steps, the best FCS and its
+    payoff and the final state (q, dq, fitness, winners, fire counts) equal lockstep's
+    bit for bit.
+
+    Catches: a lane's next trial started from trial 0's start (``_start`` ignoring
+    ``t``); the trial's row in the lane's history off by one; a waiting lane of an
+    absorbing env stepped on (its env state not kept); a refilled lane taking the
+    same learner as its neighbour (no cumulative count); the partition centres
+    compiled in as constants (``_CentersGiven`` dropped: XLA then multiplies by the
+    ramps' reciprocal widths, and q differs in its last bit)."""
+    name, env_kw, cfg_kw = CASES[case]
+    env = _env(name, env_kw)
+    config = fqjax.default_config(env, **BASE, **cfg_kw)
+    devices = jax.devices()[:1]
+    a = fqjax.train(3, config, None, 37, env, devices=devices)
+    b = fqjax.train(3, config, None, 37, env, devices=devices, stepping="lanes", lanes=16)
+    _same_trials(a, b, case)
+
+
+@pytest.fixture(scope="module")
+def cart():
+    require("gymnax")
+    env = fqjax.make_env("CartPole-v1", max_steps=60)
+    return env, fqjax.default_config(env, selection="optimistic", **BASE)
+
+
+def test_lanes_results_do_not_depend_on_lanes_n_or_devices(cart):
+    """The same learners with 16 or 48 lanes, alone (learner_ids) or among others, on
+    one device or two: bit for bit the same, floats included (and the lockstep
+    trainer's).
+
+    Catches: a learner's numbers depending on its lane (e.g. the lane index, not the
+    queue slot, used as the learner)."""
+    env, config = cart
+    ref = fqjax.train(5, config, None, 40, env, stepping="lanes", lanes=16,
+                      devices=jax.devices()[:1])
+    other = [fqjax.train(5, config, None, 40, env, stepping="lanes", lanes=48),
+             fqjax.train(5, config, None, 3, env, stepping="lanes", learner_ids=[7, 21, 39],
+                         devices=jax.devices()[:1]),
+             fqjax.train(5, config, None, 40, env)]
+    rows = [slice(None), [7, 21, 39], slice(None)]
+    for r, sel in zip(other, rows):
+        for name in DECISIONS:
+            np.testing.assert_array_equal(getattr(r, name), getattr(ref, name)[sel])
+        for x, y in zip(jax.tree.leaves(r.state), jax.tree.leaves(ref.state)):
+            np.testing.assert_array_equal(x, np.asarray(y)[sel])
+
+
+def test_block_callbacks_see_each_block_once_every_learner_has_it(cart, monkeypatch):
+    """With more learners than lanes, and the host looking every 25 ticks, the
+    callback gets every block once, in order, with every learner's trials of it.
+
+    Catches: a callback fired for a block some queued learner has not run (its rows
+    still zero: ``trials.max()`` for ``trials.min()`` in ``QueueRun.run``), or a
+    block reported twice."""
+    from fqjax.population import queue
+    monkeypatch.setattr(queue, "SEGMENT_TICKS", 25)
+    env, config = cart
+    seen = []
+    r = fqjax.train(2, config, None, 40, env, stepping="lanes", lanes=16,
+                    devices=jax.devices()[:1], callback=lambda b, out: seen.append((b, out)))
+    assert [b for b, _ in seen] == list(range(config.blocks))
+    tpb = config.trials_per_block
+    for b, out in seen:
+        cols = slice(b * tpb, (b + 1) * tpb)
+        np.testing.assert_array_equal(out.payoff, r.payoff[:, cols])
+        np.testing.assert_array_equal(out.steps, r.steps[:, cols])
+    _same_trials(fqjax.train(2, config, None, 40, env), r, "segments of 25 ticks")
+
+
+def test_lanes_continue_a_run(cart):
+    """``train(init=...)`` with lanes continues where the run stopped: 2 + 2 blocks equal
+    one run of 4 (constant exploration), the history kept.
+
+    Catches: the continuation numbering its trials from 0 (``first`` dropped)."""
+    env, _ = cart
+    config = fqjax.default_config(env, selection="egreedy", blocks=2, trials_per_block=2)
+    whole = fqjax.train(1, config.replace(blocks=4), None, 21, env, stepping="lanes", lanes=16)
+    first = fqjax.train(1, config, None, 21, env, stepping="lanes", lanes=16)
+    more = fqjax.train(None, config, init=first, stepping="lanes", lanes=16)
+    for name in DECISIONS:
+        np.testing.assert_array_equal(getattr(more, name), getattr(whole, name))
+
+
+def test_bad_stepping_is_refused_before_compiling():
+    with pytest.raises(ValueError, match="stepping must be 'lockstep' or 'lanes', got 'fast'"):
+        fqjax.train(0, fqjax.Config(blocks=1), None, 2, stepping="fast")
+    with pytest.raises(ValueError, match="lanes must be a positive int, got 0"):
+        fqjax.train(0, fqjax.Config(blocks=1), None, 2, stepping="lanes", lanes=0)
