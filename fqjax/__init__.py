@@ -45,6 +45,7 @@ _EXPORTS = {
     "Result": "fqjax.results.result",
     "evaluate": "fqjax.population.evaluate",
     "make_train": "fqjax.learner.protocol",
+    "compiler_options": "fqjax.xla_options",
     "load_result": "fqjax.results.result",
     "ResultFileError": "fqjax.results.files",
     "test_fcs": "fqjax.population.evaluate",

@@ -116,6 +116,7 @@ def test_camera_holds_last_seen_value():
     assert abs(float(o2[1] - s.memory[1])) > abs(float(o1[1] - s.memory[1])) > 0
 
 
+@pytest.mark.slow   # 18 s: brax's PPO trainer, a peer, not fqjax
 def test_ppo_smoke():
     """brax's own PPO trainer runs unchanged on chase_ball (tiny budget)."""
     from brax.training.agents.ppo import train as ppo

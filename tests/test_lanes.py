@@ -50,7 +50,12 @@ def _env(name, kw):
     return fqjax.make_env(name, **kw)
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+#: The default suite runs these cases; the others are in the slow tier (15 s each).
+DEFAULT = ("CartPole-v1", "chase_ball optimistic", "user env")
+
+
+@pytest.mark.parametrize("case", [c if c in DEFAULT else pytest.param(c, marks=pytest.mark.slow)
+                                  for c in sorted(CASES)])
 def test_lanes_give_the_lockstep_trials(case):
     """37 learners on 16 lanes (one device: the queue refills every lane twice), the
     whole protocol: every trial's payoff, success and steps, the best FCS and its
@@ -123,6 +128,7 @@ def test_block_callbacks_see_each_block_once_every_learner_has_it(cart, monkeypa
     _same_trials(fqjax.train(2, config, None, 40, env), r, "segments of 25 ticks")
 
 
+@pytest.mark.slow   # 25 s: three programs compiled
 def test_lanes_continue_a_run(cart):
     """``train(init=...)`` with lanes continues where the run stopped: 2 + 2 blocks equal
     one run of 4 (constant exploration), the history kept.
@@ -142,3 +148,15 @@ def test_bad_stepping_is_refused_before_compiling():
         fqjax.train(0, fqjax.Config(blocks=1), None, 2, stepping="fast")
     with pytest.raises(ValueError, match="lanes must be a positive int, got 0"):
         fqjax.train(0, fqjax.Config(blocks=1), None, 2, stepping="lanes", lanes=0)
+    with pytest.raises(ValueError, match="lanes=32 applies to stepping='lanes' only"):
+        fqjax.train(0, fqjax.Config(blocks=1), None, 2, lanes=32)
+
+
+def test_cli_trains_with_lanes(tmp_path):
+    """``fqjax train --stepping lanes`` gives the lockstep command's result file."""
+    from fqjax.app.cli import main
+    args = ["train", "--learners", "5", "--blocks", "1", "--trials-per-block", "2"]
+    for stepping in ("lockstep", "lanes"):
+        main(args + ["--out", str(tmp_path / stepping), "--stepping", stepping])
+    a, b = (fqjax.load_result(tmp_path / s / "result.npz") for s in ("lockstep", "lanes"))
+    _same_trials(a, b, "fqjax train")

@@ -72,6 +72,7 @@ def _run_cli(folder, wait_for_chunk=False):
     proc.wait()
 
 
+@pytest.mark.slow   # 48 s; the slow tier also kills a sweep at ten random moments
 def test_kill_and_resume_gives_identical_results(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     for d in (a, b):
@@ -179,6 +180,7 @@ def _cli_sweep(folder, toml, env=None, extra=()):
 SMALL = TINY.replace("seeds = 6", "seeds = 5").split("[[grid]]\nnu")[0]
 
 
+@pytest.mark.slow   # 48 s: three sweeps, two of them multi-process
 def test_sweep_tables_identical_on_1_and_4_devices_and_2_processes(tmp_path):
     # All four processes start together (compile-bound: on 2 cores this halves the wait).
     procs = {}

@@ -23,6 +23,12 @@ def _train_parser(sub):
     t.add_argument("--blocks", type=int, default=30)
     t.add_argument("--trials-per-block", type=int, default=10)
     t.add_argument("--no-camera", action="store_true", help="turn the camera model off")
+    t.add_argument("--stepping", choices=("lockstep", "lanes"), default="lockstep",
+                   help="lockstep (default): a chunk's learners run each trial together; "
+                        "lanes: learners never wait for each other (faster where trials "
+                        "end at different times, e.g. CartPole-v1; same results)")
+    t.add_argument("--lanes", type=int, default=None,
+                   help="with --stepping lanes: learners stepped at once per device (128)")
     t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a param, e.g. --set nu=50 --set env.fov=0.6")
     return t

@@ -131,7 +131,8 @@ def _train(args, env, config, params):
     warm = [warm_evaluate((config, env, args.learners,
                            broadcast_params(params, args.learners, env))),
             _warm_rollout(config, env, params)]
-    result = train(args.seed, config, params, args.learners, env=env, callback=progress)
+    result = train(args.seed, config, params, args.learners, env=env, callback=progress,
+                   stepping=args.stepping, lanes=args.lanes)
     wall = time.perf_counter() - t0
     close()
     for thread in warm:

@@ -97,7 +97,10 @@ def make_train(config: Config | None = None, env=None):
 
     ``params``: a :class:`fqjax.Params` of scalars (``vmap`` it for a batch);
     ``params.env = None`` means the env's own numbers. Checks the env and config
-    once, here, before anything is traced.
+    once, here, before anything is traced. ``jax.jit(jax.vmap(train_fn),
+    compiler_options=fqjax.compiler_options())`` gives ``fqjax.train``'s bits at any
+    batch size (with XLA:CPU's defaults, sums over hundreds of learners may round
+    differently: docs/speed.md).
     """
     env = resolve(env)
     config = default_config(env) if config is None else config

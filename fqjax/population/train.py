@@ -88,6 +88,9 @@ def train(key, config: Config | None = None, params: Params | None = None,
     if stepping not in ("lockstep", "lanes"):
         raise ValueError(f"stepping must be 'lockstep' or 'lanes', got {stepping!r}")
     lanes = check_count("lanes", lanes)
+    if lanes is not None and stepping != "lanes":
+        raise ValueError(f"lanes={lanes} applies to stepping='lanes' only, got stepping="
+                         f"{stepping!r}")
     root, config, params, n, ids, env, done = _arguments(key, config, params, num_learners,
                                                          env, learner_ids, init)
     params_b = broadcast_params(params, n, env)
