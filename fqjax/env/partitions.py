@@ -33,9 +33,11 @@ PROBE_EPISODES = 64
 PROBE_QUANTILES = (0.025, 0.975)
 
 
-def probe_observations(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=None):
-    """``f32[samples, inputs]``: every observation of ``episodes`` episodes of
-    uniformly random commands from the env's random starts (until terminal)."""
+def probe_episodes(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=None):
+    """``episodes`` episodes of uniformly random commands from the env's random starts
+    (key ``seed``), as NumPy: (first observations ``f32[E, inputs]``, observations
+    after each step ``f32[E, T, inputs]``, rewards ``f32[E, T]``, terminal ``bool[E,
+    T]``, and ``ended bool[E, T]``: the episode had already ended before step t)."""
     params = env.params if params is None else params
     k = len(env.command_names)
     n_noise = getattr(env, "noise_size", 0)
@@ -50,18 +52,27 @@ def probe_observations(env, episodes: int = PROBE_EPISODES, seed: int = 0, param
             state, done = carry
             k_a, k_step = jax.random.split(key_t)
             a = jax.random.randint(k_a, (), 0, k)
-            s2, obs, _, terminal = env.step(state, a, k_step,
-                                            jax.random.normal(k_step, (n_noise,)), params)
+            s2, obs, reward, terminal = env.step(state, a, k_step,
+                                                 jax.random.normal(k_step, (n_noise,)), params)
             s2 = jax.tree.map(lambda o, n: jnp.where(done, o, n), state, s2)
-            return (s2, done | jnp.asarray(terminal, bool)), (jnp.asarray(obs, jnp.float32), done)
+            terminal = jnp.asarray(terminal, bool)
+            return (s2, done | terminal), (jnp.asarray(obs, jnp.float32),
+                                           jnp.asarray(reward, jnp.float32), terminal, done)
 
-        _, (obs_t, done_t) = jax.lax.scan(body, (state, jnp.zeros((), bool)),
-                                          jax.random.split(k_run, env.max_steps))
-        return jnp.concatenate([jnp.asarray(obs, jnp.float32)[None], obs_t]), jnp.concatenate(
-            [jnp.zeros((1,), bool), done_t])
+        _, steps = jax.lax.scan(body, (state, jnp.zeros((), bool)),
+                                jax.random.split(k_run, env.max_steps))
+        return (jnp.asarray(obs, jnp.float32), *steps)
 
-    obs, done = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(seed), episodes))
-    obs, done = np.asarray(obs), np.asarray(done)
+    out = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(seed), episodes))
+    return tuple(np.asarray(x) for x in out)
+
+
+def probe_observations(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=None):
+    """``f32[samples, inputs]``: every observation of ``episodes`` episodes of
+    uniformly random commands from the env's random starts (until terminal)."""
+    obs0, obs_t, _, _, ended = probe_episodes(env, episodes, seed, params)
+    obs = np.concatenate([obs0[:, None], obs_t], axis=1)
+    done = np.concatenate([np.zeros((len(ended), 1), bool), ended], axis=1)
     return obs[~done]
 
 
