@@ -2,7 +2,7 @@
 
 The package in layers, each importing only the ones below it (docs/design.md;
 ``tests/test_layers.py`` checks it): ``core`` (the paper's equations) and the base
-modules ``files``, ``plotting``, ``version``, ``testing`` → ``portable`` (FCS files
+modules ``files``, ``plotting``, ``version``, ``testing``, ``xla_options`` → ``portable`` (FCS files
 and rules, NumPy only) → the spec (``config``, ``keys``, ``defaults``, ``env``) →
 ``learner`` → ``results`` → ``population`` → ``studies`` → ``app`` (the command
 line, reports, figures, bench).
