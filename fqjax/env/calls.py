@@ -61,5 +61,8 @@ def random_start(env, key, params, batch_ndim: int):
 
 
 def test_start(env, index, key, params, batch_ndim: int):
-    """``env.test_start(index, ...)`` per learner; ``index`` is shared."""
+    """``env.test_start(index, ...)`` per learner; ``index`` is shared (a scalar) or
+    per learner (with the key's trailing axes: learners each in their own trial)."""
+    if jnp.ndim(index):
+        return vmap_trailing(env.test_start, batch_ndim, -1)(index, key, params)
     return vmap_trailing(lambda k, p: env.test_start(index, k, p), batch_ndim, -1)(key, params)

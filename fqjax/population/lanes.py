@@ -35,11 +35,10 @@ from jax.sharding import PartitionSpec as P
 
 from fqjax import keys
 from fqjax.config import Config
-from fqjax.env import calls
 from fqjax.learner import schedules
 from fqjax.learner.randoms import draw_trial, step_uniforms
 from fqjax.learner.state import LearnerState
-from fqjax.learner.trial import Carry, Context, begin, end, step
+from fqjax.learner.trial import Carry, Context, begin, end, step, trial_start
 from fqjax.population.layout import mesh, to_last
 from fqjax.xla_options import compiler_options
 
@@ -97,12 +96,19 @@ def _buffered(pred, fn):
     return jax.lax.cond(pred, fn, zeros)
 
 
-def _start(rand, t, params, config: Config, env):
-    """Each lane's start state for its own trial ``t`` (i32[L])."""
-    if config.start == "random":
-        return calls.random_start(env, rand.k_start, params.env, 1)
-    index = t % env.num_test_starts
-    return calls.vmap_trailing(env.test_start, 1, -1)(index, rand.k_start, params.env)
+def _busy(lanes: Lanes, config: Config):
+    """bool[L]: the lane holds a learner that has trials left."""
+    return (lanes.slot >= 0) & (lanes.t < config.num_trials)
+
+
+def _waiting(lanes: Lanes, config: Config):
+    """bool[L]: the lane holds a learner that has finished its protocol."""
+    return (lanes.slot >= 0) & (lanes.t >= config.num_trials)
+
+
+def _over(lanes: Lanes, env):
+    """bool[L]: the lane's current trial has ended (terminal or at the time limit)."""
+    return lanes.carry.done | (lanes.carry.steps >= env.max_steps)
 
 
 def _begin(lanes: Lanes, mask, config: Config, env) -> Lanes:
@@ -118,7 +124,7 @@ def _begin(lanes: Lanes, mask, config: Config, env) -> Lanes:
     tkey, rand, k_ga, params_t = _buffered(jnp.any(mask), lambda: (
         tkey, draw_trial(tkey, config, env), keys.trial_keys(tkey)[0],
         schedules.at_trial(lanes.params, lanes.t, config)))
-    start = _start(rand, lanes.t, lanes.params, config, env)
+    start = trial_start(rand, lanes.t, lanes.params, config, env)
     ctx, carry = begin(rand, lanes.learner, start, params_t, config, env)
     return lanes._replace(ctx=_where(mask, ctx, lanes.ctx), carry=_where(mask, carry, lanes.carry),
                           params_t=_where(mask, params_t, lanes.params_t),
@@ -148,9 +154,7 @@ def _end_trials(lanes: Lanes, ended, first: int, config: Config, env) -> Lanes:
 def _tick(lanes: Lanes, config: Config, env) -> Lanes:
     """Every lane in a trial steps once (a lane whose trial has ended waits: its
     tables frozen by the step, its env state and done flag here)."""
-    busy = (lanes.slot >= 0) & (lanes.t < config.num_trials)
-    over = lanes.carry.done | (lanes.carry.steps >= env.max_steps)
-    live = busy & ~over
+    live = _busy(lanes, config) & ~_over(lanes, env)
     carry = lanes.carry._replace(done=lanes.carry.done | ~live)
     carry = step(lanes.ctx, carry.steps, carry, lambda s: step_uniforms(lanes.k_ga, s, config),
                  lanes.params_t, config, env)
@@ -161,15 +165,14 @@ def _tick(lanes: Lanes, config: Config, env) -> Lanes:
 
 def _ended(lanes: Lanes, config: Config, env):
     """The lanes whose trial has ended (terminal or at the time limit)."""
-    busy = (lanes.slot >= 0) & (lanes.t < config.num_trials)
-    return busy & (lanes.carry.done | (lanes.carry.steps >= env.max_steps))
+    return _busy(lanes, config) & _over(lanes, env)
 
 
 def _flush(lanes: Lanes, record: Record, queue, next_slot, config: Config, env):
     """Lanes whose learner has finished write its history and final state to the
     record and take the next learners of the queue (or fall idle)."""
     q = record.done.shape[0]
-    finished = (lanes.slot >= 0) & (lanes.t >= config.num_trials)
+    finished = _waiting(lanes, config)
     col = jnp.where(finished, lanes.slot, q)                  # q: dropped
     h = lanes.history
     record = record._replace(
@@ -207,7 +210,7 @@ def empty_lanes(num_lanes: int, queue, trials: int, config: Config, env) -> Lane
                   k_ga=_take(key, zero), t=jnp.full((num_lanes,), t0, jnp.int32),
                   slot=jnp.full((num_lanes,), -1, jnp.int32), history=history)
     rand = draw_trial(keys.trial_key(lanes.key, lanes.t), config, env)
-    start = _start(rand, lanes.t, lanes.params, config, env)
+    start = trial_start(rand, lanes.t, lanes.params, config, env)
     ctx, carry = begin(rand, lanes.learner, start, lanes.params, config, env)
     return lanes._replace(ctx=ctx, carry=carry)
 
@@ -229,7 +232,7 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
     def inner(budget, lanes):
         def cond(c):
             k, ln = c
-            busy = jnp.sum(((ln.slot >= 0) & (ln.t < config.num_trials)).astype(jnp.int32))
+            busy = jnp.sum(_busy(ln, config).astype(jnp.int32))
             ended = jnp.sum(_ended(ln, config, env).astype(jnp.int32))
             return (k < budget) & (busy > 0) & (ended < jnp.minimum(wait, busy))
         return jax.lax.while_loop(cond, lambda c: (c[0] + 1, _tick(c[1], config, env)),
@@ -244,9 +247,8 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
         ended = _ended(lanes, config, env)
         lanes = jax.lax.cond(jnp.any(ended), lambda: _end_trials(lanes, ended, first, config,
                                                                  env), lambda: lanes)
-        waiting = (lanes.slot >= 0) & (lanes.t >= config.num_trials)
-        busy = (lanes.slot >= 0) & (lanes.t < config.num_trials)
-        flush = (jnp.sum(waiting.astype(jnp.int32)) >= wait) | ~jnp.any(busy) | jnp.any(
+        flush = (jnp.sum(_waiting(lanes, config).astype(jnp.int32)) >= wait) | ~jnp.any(
+            _busy(lanes, config)) | jnp.any(
             (lanes.slot < 0) & (nxt < q))
         lanes, record, nxt = jax.lax.cond(
             flush, lambda: _flush(lanes, record, queue, nxt, config, env),

@@ -34,6 +34,8 @@ class QueueRun:
         self.q = (self.n + pad) // d
         # position p = device * Q + j holds learner j * D + device
         self.order = np.arange(self.n + pad).reshape(self.q, d).T.reshape(-1)
+        self._back = np.empty_like(self.order)        # device position of each learner
+        self._back[self.order] = np.arange(self.order.size)
         run_ids = pad_ids(ids, pad, int(ids.max()) + 1)[self.order]
         run_params = jax.tree.map(lambda x: x[self.order], pad_rows(params_host, pad))
         state = None if state0 is None else jax.tree.map(lambda x: x[self.order],
@@ -77,13 +79,6 @@ class QueueRun:
                 raise RuntimeError(f"fqjax: every lane is idle and the queue is empty, but "
                                    f"learners {missing[:8].tolist()} never finished "
                                    "(a bug in fqjax.population.lanes)")
-
-    @property
-    def _back(self):
-        """Device position of each learner (inverse of ``order``)."""
-        back = np.empty_like(self.order)
-        back[self.order] = np.arange(self.order.size)
-        return back
 
     def _trials_done(self, done, slot, t):
         """Trials each (real) learner has finished: all if done, its lane's ``t`` if in

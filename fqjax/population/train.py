@@ -81,7 +81,7 @@ def train(key, config: Config | None = None, params: Params | None = None,
         do not apply. The same trials on the same random streams, bit for bit: every
         trial's payoff, success and steps, the best FCS and the final state equal
         lockstep's, whatever ``lanes``, N or the devices. Faster where trials end at
-        different times (CartPole-v1: 6.6x), slower where they end together
+        different times (CartPole-v1: 4-5x), slower where they end together
         (docs/speed.md). Callbacks come once every
         learner has finished the block.
     """
@@ -98,9 +98,6 @@ def train(key, config: Config | None = None, params: Params | None = None,
     chunk_size = check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
     pad_to = check_count("pad_to", pad_to)
     device_setup.warn_if_one_device(devices)
-    # Learners run in chunks of at most chunk_size (all chunks the same shape, so
-    # one compiled program); each chunk's state stays on the devices.
-    bounds, per_chunk = chunks(n, chunk_size)
     params_host = jax.device_get(params_b)
     outs = [] if init is None else [   # the history so far (its last block's FCSs are not kept)
         BlockOutput(np.asarray(init.payoff), np.asarray(init.success), np.asarray(init.steps),
@@ -114,17 +111,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
         last = BlockOutput(out.payoff[:, -tpb:], out.success[:, -tpb:], out.steps[:, -tpb:],
                            out.winners)
     else:
-        parts = [prepare(root, config, jax.tree.map(lambda x: x[lo:hi], params_host),
-                         ids[lo:hi], env, devices, pad_to=max(per_chunk, pad_to or 0),
-                         pad_from=int(ids.max()) + 1,
-                         state0=None if state0 is None else jax.tree.map(lambda x: x[lo:hi],
-                                                                         state0))
-                 for lo, hi in bounds]
-        parts, outs = _run_blocks(parts, bounds, config, done, outs, callback)
-        state = jax.tree.map(
-            lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
-                                        for x, (lo, hi) in zip(xs, bounds)]),
-            *[jax.device_get(part.state) for part in parts])
+        outs, state = _run_chunks(root, config, params_host, ids, env, devices, state0, done,
+                                  chunk_size, pad_to, outs, callback)
         last = outs[-1]
     best_fcs, best_payoff = _best_of_last_block(last, root, ids, params_host, config, env,
                                                 devices, chunk_size)
@@ -132,6 +120,26 @@ def train(key, config: Config | None = None, params: Params | None = None,
     return Result(payoff=cat("payoff"), success=cat("success"), steps=cat("steps"),
                   best_fcs=best_fcs, best_payoff=best_payoff, state=state, config=config,
                   params=params_host, key=np.asarray(root), learner_ids=ids, env=env)
+
+
+def _run_chunks(root, config, params_host, ids, env, devices, state0, done, chunk_size,
+                pad_to, outs, callback):
+    """Lockstep: chunks of at most ``chunk_size`` learners (all the same shape, so one
+    compiled program), each chunk's state on the devices; returns (outs with every
+    block from block ``done`` on, final state learner-first)."""
+    bounds, per_chunk = chunks(len(ids), chunk_size)
+    parts = [prepare(root, config, jax.tree.map(lambda x: x[lo:hi], params_host),
+                     ids[lo:hi], env, devices, pad_to=max(per_chunk, pad_to or 0),
+                     pad_from=int(ids.max()) + 1,
+                     state0=None if state0 is None else jax.tree.map(
+                         lambda x: x[lo:hi], state0))
+             for lo, hi in bounds]
+    parts, outs = _run_blocks(parts, bounds, config, done, outs, callback)
+    state = jax.tree.map(
+        lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
+                                    for x, (lo, hi) in zip(xs, bounds)]),
+        *[jax.device_get(part.state) for part in parts])
+    return outs, state
 
 
 def _run_queue(root, config, params_host, ids, env, devices, state0, done, lanes, callback):
