@@ -346,6 +346,12 @@ class ChaseBall(brax_base.Env):
     command_names = COMMANDS
     set_labels = SET_LABELS
     default_centers = DEFAULT_CENTERS
+    #: The learner numbers this task recommends per selection mode (``fqjax.default_params``
+    #: puts them over those derived from its facts): ``optimistic``'s, found by
+    #: ``sweeps/best_search.py`` (docs/best/) and rounded.
+    recommended_params = {"optimistic": {"alpha": 0.13, "gamma": 0.975, "lambda_": 0.75,
+                                         "epsilon": 0.025, "q_init": 0.75,
+                                         "explore_final": 0.01, "q_max": 100.0}}
     #: reset, step, payoff and success take trailing batch axes (no vmap needed).
     batched = True
     #: A terminal state is absorbing (``step_*`` leave pose, t, terminal and

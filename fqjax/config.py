@@ -25,14 +25,11 @@ MAX_RULES = 6561
 #: The strongest learner of this shape found on chase-ball (sweeps/best_search.py,
 #: docs/best/): strength-based FQL (greedy on q) with optimistic initial q, the
 #: Q-learning target, action-set credit and exploration decaying to ~0 by the last
-#: block. Its structural defaults (Config fields left unset) and learner defaults
-#: (``default_params``), found by the search and rounded.
+#: block. Its structural defaults (Config fields left unset); its learner numbers
+#: are derived from the task (``fqjax.default_params``, :mod:`fqjax.env.derived`),
+#: or the task's own (chase-ball recommends the search's).
 SELECTION_DEFAULTS = {
     "optimistic": {"credit": "action_set", "target": "q", "explore": "cosine"},
-}
-SELECTION_PARAMS = {
-    "optimistic": {"alpha": 0.13, "gamma": 0.975, "lambda_": 0.75, "epsilon": 0.025,
-                   "q_init": 0.75, "explore_final": 0.01},
 }
 #: The structural defaults of every other selection mode.
 _STRUCTURE_DEFAULTS = {"credit": "all", "target": "sarsa", "explore": "constant"}
@@ -87,7 +84,9 @@ class Config:
         (roulette on fitness x shifted q), ``egreedy`` (strength-based FQL) or
         ``optimistic`` (egreedy with its own defaults: optimistic q_init, the Q
         target, action-set credit, exploration decaying to ~0; the strongest learner
-        of this shape found on chase-ball, ``SELECTION_DEFAULTS``/``SELECTION_PARAMS``).
+        of this shape found on chase-ball, ``SELECTION_DEFAULTS``; its numbers and
+        partitions derived from the task by ``fqjax.default_params`` /
+        ``fqjax.default_config``).
       ga_period: run the GA at the start of every ``trial`` or every ``step``.
       credit: ``all`` active rules' winners get credit (FQL) or only the
         ``action_set`` (rules whose winner is the executed command); unset: the

@@ -1,29 +1,70 @@
 """The defaults a task gets: :func:`default_config` and :func:`default_params`.
 
-(Spec layer: builds on :mod:`fqjax.config`, the env registry and the partitions of
-:mod:`fqjax.env.partitions`.)
+For ``selection="optimistic"`` both derive what depends on the task from the env's
+declared facts (:mod:`fqjax.env.derived`: the partition resolution, the discount,
+the optimism, the q guard), so that the mode learns at its defaults on a task
+nobody tuned it on; an env's own recommendations (``env.default_centers``,
+``env.recommended_params``) come first. The other modes keep 3 sets per input and
+:class:`Params`' defaults.
+
+(Spec layer: builds on :mod:`fqjax.config`, the env registry and
+:mod:`fqjax.env.partitions` / :mod:`fqjax.env.derived`.)
 """
 from __future__ import annotations
 
-from fqjax.config import SELECTION_PARAMS, Config, Params
+import dataclasses
+
+from fqjax.config import Config, Params
+from fqjax.env.derived import DERIVED, derived_best, derived_numbers, derived_sets
 from fqjax.env.partitions import default_centers
 from fqjax.env.registry import resolve
 
+_CONFIG_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Config)}
 
-def default_config(env=None, sets_per_input=3, **overrides) -> Config:
+
+def default_config(env=None, sets_per_input=None, **overrides) -> Config:
     """A :class:`Config` for ``env`` (an env object or a name for ``fqjax.make_env``;
     default chase-ball): partitions from the env's observation ranges
     (:mod:`fqjax.env.partitions`), one action per env command, and the env's start schedule
     (``env.start`` if set, else ``env.default_start``: chase-ball's ``"paper"``,
     the test poses in turn; ``"random"`` for an env that names neither).
-    ``overrides`` set any Config field (``centers=...`` replaces the partitions)."""
+
+    ``sets_per_input`` (an int, or one per input): unset, the env's own partitions
+    where it recommends them (``env.default_centers``, chase-ball's); else, for
+    ``selection="optimistic"``, the count derived from the inputs, the commands and
+    the trial budget (``fqjax.env.derived.derived_sets``: CartPole 3 per input,
+    MountainCar 6, Acrobot 2), and 3 for the other modes. For ``optimistic`` the best
+    FCS of the last block is picked by re-test where trials start at random
+    (``fqjax.env.derived.derived_best``; chase-ball's paper schedule keeps the payoff
+    pick). ``overrides`` set any Config field (``centers=...`` replaces the
+    partitions)."""
     env = resolve(env)
     start = getattr(env, "start", None) or getattr(env, "default_start", "random")
     kw = {"num_actions": len(env.command_names), "start": start}
+    if overrides.get("selection") == "optimistic":
+        kw["best"] = derived_best(overrides.get("start", start))
     if "centers" not in overrides:
+        if sets_per_input is None:
+            sets_per_input = _default_sets(env, overrides)
         kw["centers"] = default_centers(env, sets_per_input)
+    elif sets_per_input is not None:
+        raise ValueError("give centers or sets_per_input, not both")
     kw.update(overrides)
     return Config(**kw)
+
+
+def _default_sets(env, overrides):
+    """The sets per input ``default_config`` uses when none are given."""
+    own = getattr(env, "default_centers", None)
+    if own is not None:
+        return tuple(len(c) for c in own)
+    if overrides.get("selection", _CONFIG_DEFAULTS["selection"]) != "optimistic":
+        return 3
+    trials = (overrides.get("blocks", _CONFIG_DEFAULTS["blocks"])
+              * overrides.get("trials_per_block", _CONFIG_DEFAULTS["trials_per_block"]))
+    if not isinstance(trials, int) or isinstance(trials, bool) or trials < 1:
+        return 3                            # Config(...) names the bad blocks / trials
+    return derived_sets(env, trials)
 
 
 def default_params(config: Config | None = None, env=None) -> Params:
@@ -31,10 +72,22 @@ def default_params(config: Config | None = None, env=None) -> Params:
     ``params.env`` (chase-ball's when ``env`` is None; an env object, or a name for
     :func:`fqjax.make_env`).
 
-    The learner numbers are :class:`Params`' defaults, except for a selection mode
-    with defaults of its own (``SELECTION_PARAMS``: ``optimistic``'s, found by
-    ``sweeps/best_search.py`` on chase-ball). ``f_init`` is 0.5 (= 0.5 eta at the
-    default eta = 1; it does not follow eta).
+    The learner numbers are :class:`Params`' defaults, except for
+    ``config.selection == "optimistic"``: its numbers (alpha, gamma, lambda_,
+    epsilon, q_init, q_max) are derived from the env's facts
+    (``fqjax.env.derived.derived_numbers``: the discount from the trial length,
+    q_init from the reward range and what random commands reach, epsilon 0). An
+    env's ``recommended_params[config.selection]`` (a dict of Params fields) goes
+    on top: chase-ball recommends ``optimistic``'s numbers found by
+    ``sweeps/best_search.py`` (alpha 0.13, gamma 0.975, lambda 0.75, epsilon 0.025
+    decaying to 1% of it, q_init 0.75). ``f_init`` is 0.5 (= 0.5 eta at the default
+    eta = 1; it does not follow eta).
     """
-    own = SELECTION_PARAMS.get(config.selection, {}) if config is not None else {}
-    return Params(**own, env=resolve(env).params)
+    env = resolve(env)
+    kw = {}
+    if config is not None:
+        own = dict((getattr(env, "recommended_params", None) or {}).get(config.selection, {}))
+        if config.selection == "optimistic" and not set(DERIVED) <= set(own):
+            kw.update(derived_numbers(env))
+        kw.update(own)
+    return Params(**kw, env=env.params)

@@ -59,14 +59,20 @@ def sample(rng, n, selection="egreedy", q_scale=1.0):
 ENV = None          # set by --env
 SELECTION = "egreedy"
 Q_MAX = None        # set by --q-max (return-sized q for gymnax tasks)
+CHASE_BALL = False  # set by --chase-ball-settings
 
 
 def run(variant, hp, seeds, seed0):
     import numpy as np
     env = fqjax.make_env(ENV or "chase_ball")
-    config = fqjax.default_config(env, selection=SELECTION, **variant)
+    if CHASE_BALL:
+        from chase_ball_settings import settings
+        config, base = settings(env, SELECTION, **variant)
+    else:
+        config = fqjax.default_config(env, selection=SELECTION, **variant)
+        base = fqjax.default_params(config, env)
     n = len(next(iter(hp.values())))
-    p = fqjax.default_params(config, env).replace(**{k: np.repeat(v, seeds)
+    p = base.replace(**{k: np.repeat(v, seeds)
                                                      for k, v in hp.items()})
     if Q_MAX is not None:
         p = p.replace(q_max=Q_MAX)
@@ -93,9 +99,14 @@ def main():
     ap.add_argument("--q-scale", type=float, default=1.0, help="q_init samples in [0, Q]")
     ap.add_argument("--q-max", type=float, default=None, help="the q guard (default 100)")
     ap.add_argument("--name", default="best_search", help="output file name")
+    ap.add_argument("--chase-ball-settings", action="store_true",
+                    help="the base as the defaults were before they were derived per task "
+                         "(3 sets per input, chase-ball's numbers; sweeps/chase_ball_settings.py):"
+                         " the searches of docs/gymnax.md ran so")
     args = ap.parse_args()
-    global ENV, SELECTION, Q_MAX
+    global ENV, SELECTION, Q_MAX, CHASE_BALL
     ENV, SELECTION, Q_MAX = args.env, args.selection, args.q_max
+    CHASE_BALL = args.chase_ball_settings
     import json
 
     import numpy as np

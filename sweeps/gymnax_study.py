@@ -3,16 +3,18 @@ selection mode learn, and how well?
 
 For every task and selection mode: ``--learners`` learners (seed 0) through the
 paper's protocol (30 blocks x 10 trials, random starts from gymnax's reset),
-``fqjax.default_config(env, selection=mode)`` (3 sets per input; partitions from
-the declared ranges, quantiles for unbounded inputs) and ``fqjax.default_params``
-(the defaults found on chase-ball: the point is what the method does, untuned),
+``fqjax.default_config(env, selection=mode)`` and ``fqjax.default_params`` (for
+``optimistic``, the partitions and numbers derived from the task; 3 sets per input
+and Params' defaults for the other modes), or with ``--chase-ball-settings`` the
+defaults as they were before (``sweeps/chase_ball_settings.py``: 3 sets per input
+and chase-ball's numbers; docs/gymnax.md's tables "with chase-ball's settings"),
 then the greedy test of each best FCS from 10 random starts. Writes per task and
 mode the block curves with 95% bootstrap bands, the final-block payoff, success
 from all 10 test starts (Wilson CI), environment steps per learner and live
 learner-steps/s (wall time of ``fqjax.train``, compile included), to
 OUT/gymnax_study.{json,md} and OUT/curves.png:
 
-    python sweeps/gymnax_study.py --out docs/gymnax
+    python sweeps/gymnax_study.py --chase-ball-settings --out docs/gymnax
 """
 from __future__ import annotations
 
@@ -37,11 +39,16 @@ def tuned_params(folder, task, mode):
     return {**best["params"], "q_max": 1000.0}
 
 
-def run(task, mode, learners, seed=0, params_kw=None):
+def run(task, mode, learners, seed=0, params_kw=None, chase_ball=False):
     from fqjax.studies import stats
     env = fqjax.make_env(task)
-    config = fqjax.default_config(env, selection=mode)
-    params = fqjax.default_params(config, env).replace(**(params_kw or {}))
+    if chase_ball:
+        from chase_ball_settings import settings
+        config, params = settings(env, mode)
+    else:
+        config = fqjax.default_config(env, selection=mode)
+        params = fqjax.default_params(config, env)
+    params = params.replace(**(params_kw or {}))
     t0 = time.perf_counter()                              # compile included
     r = fqjax.train(seed, config, params, learners, env)
     wall = time.perf_counter() - t0
@@ -107,6 +114,9 @@ def main():
     ap.add_argument("--tuned", default=None, metavar="DIR",
                     help="use each mode's best params from DIR/search_TASK_MODE.json "
                          "(sweeps/best_search.py --env TASK --selection MODE), skip the rest")
+    ap.add_argument("--chase-ball-settings", action="store_true",
+                    help="the defaults before they were derived per task: 3 sets per input, "
+                         "chase-ball's numbers for optimistic (sweeps/chase_ball_settings.py)")
     args = ap.parse_args()
     from fqjax import files
     out = Path(args.out)
@@ -116,7 +126,8 @@ def main():
             params_kw = tuned_params(args.tuned, task, mode) if args.tuned else None
             if args.tuned and params_kw is None:
                 continue
-            rows.append(run(task, mode, args.learners, params_kw=params_kw))
+            rows.append(run(task, mode, args.learners, params_kw=params_kw,
+                            chase_ball=args.chase_ball_settings))
             r = rows[-1]
             print(f"{task} {mode}: payoff {r['payoff_block1']:.3f} -> {r['payoff_block30']:.3f}, "
                   f"test all {r['test_all']:.3f}, {r['steps_per_learner']:,.0f} steps/learner, "

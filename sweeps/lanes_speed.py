@@ -10,6 +10,9 @@ a table:
     python sweeps/lanes_speed.py --out docs/lanes_speed.json
     python sweeps/lanes_speed.py --tasks CartPole-v1 --learners 10000 --once \\
         --out docs/lanes_speed_10000.json
+
+(docs/lanes/ was measured with ``--chase-ball-settings``: the defaults before they
+were derived per task.)
 """
 from __future__ import annotations
 
@@ -28,21 +31,27 @@ TASKS = {"chase_ball": 1024, "CartPole-v1": 1024, "MountainCar-v0": 1024,
          "Acrobot-v1": 256}
 
 
-def one(task: str, learners: int, stepping: str, lanes: int | None, once: bool, save: str):
+def one(task: str, learners: int, stepping: str, lanes: int | None, once: bool, save: str,
+        chase_ball: bool = False):
     """Runs in a child process: prints one JSON line."""
     import jax
 
     import fqjax
     env = fqjax.make_env(task)
-    config = fqjax.default_config(env, selection="optimistic")
+    if chase_ball:
+        from chase_ball_settings import settings
+        config, params = settings(env)
+    else:
+        config = fqjax.default_config(env, selection="optimistic")
+        params = fqjax.default_params(config, env)
     kw = dict(stepping="lanes", lanes=lanes) if stepping == "lanes" else {}
     t0 = time.perf_counter()
-    r = fqjax.train(0, config, None, learners, env, **kw)
+    r = fqjax.train(0, config, params, learners, env, **kw)
     first = time.perf_counter() - t0
     second = None
     if not once:
         t0 = time.perf_counter()
-        r = fqjax.train(0, config, None, learners, env, **kw)
+        r = fqjax.train(0, config, params, learners, env, **kw)
         second = time.perf_counter() - t0
     np.savez(save, steps=r.steps, payoff=r.payoff, best=r.best_fcs)
     steps = int(r.steps.sum())
@@ -52,9 +61,9 @@ def one(task: str, learners: int, stepping: str, lanes: int | None, once: bool, 
                           devices=len(jax.devices()))))
 
 
-def _child(task, learners, stepping, lanes, once, save):
+def _child(task, learners, stepping, lanes, once, save, chase_ball=False):
     cmd = [sys.executable, __file__, "--child", task, str(learners), stepping,
-           str(lanes or 0), str(int(once)), save]
+           str(lanes or 0), str(int(once)), save, str(int(chase_ball))]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -78,6 +87,9 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=2, help="alternating rounds")
     ap.add_argument("--once", action="store_true", help="one call per process (no "
                     "compiled-rate second call)")
+    ap.add_argument("--chase-ball-settings", action="store_true",
+                    help="3 sets per input and chase-ball's numbers (sweeps/chase_ball_settings.py):"
+                         " the defaults docs/lanes/ was measured with")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     rows = []
@@ -88,7 +100,7 @@ def main(argv=None):
             for rnd in range(a.rounds):
                 for stepping, lanes in variants:
                     save = f"{tmp}/{task}_{stepping}_{lanes}.npz"
-                    row = _child(task, n, stepping, lanes, a.once, save)
+                    row = _child(task, n, stepping, lanes, a.once, save, a.chase_ball_settings)
                     ref = np.load(f"{tmp}/{task}_lockstep_None.npz")
                     got = np.load(save)
                     row["learners_differing"] = int(((ref["steps"] != got["steps"]).any(1)
@@ -102,14 +114,14 @@ def main(argv=None):
                           f"{row['compiled_s'] or float('nan'):7.1f} s  "
                           f"{row['steps'] / t / 1e6:6.3f} M live learner-steps/s  "
                           f"differing {row['learners_differing']}", flush=True)
-    Path(a.out).write_text(json.dumps(dict(cpu=_cpu(), cores=len(__import__("os")
+    Path(a.out).write_text(json.dumps(dict(cpu=_cpu(), chase_ball_settings=a.chase_ball_settings, cores=len(__import__("os")
                                                                   .sched_getaffinity(0)),
                                            rows=rows), indent=1))
 
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        task, n, stepping, lanes, once, save = sys.argv[2:8]
-        one(task, int(n), stepping, int(lanes) or None, bool(int(once)), save)
+        task, n, stepping, lanes, once, save, chase = sys.argv[2:9]
+        one(task, int(n), stepping, int(lanes) or None, bool(int(once)), save, bool(int(chase)))
     else:
         main()

@@ -3,15 +3,16 @@
 Default suite: on every task, a small population learns (its payoff rises over the
 protocol) and its best FCSs beat uniformly random FCSs on the very same greedy-test
 runs (same keys, same starts: a paired comparison, ``sweeps/random_fcs.py``'s
-baseline). The settings are explicit and small (few learners, short protocols, a
-coarse grid for Acrobot) so that the four tasks cost about a minute together; they
-are chosen to learn clearly, not to be the tasks' defaults.
+baseline). Few learners; chase-ball runs a short protocol, the gymnax tasks the
+paper's at their derived defaults (so these also guard the defaults, issue 23); the
+four tasks cost about two minutes together on 2 cores.
 
 Slow tier (``pytest -m slow``): the headline figures reproduce within the 95% CIs
 that the docs print beside them (1000 learners each, the documented commands): the
 chase-ball ``optimistic`` ablation table (``docs/best/ablation.json``: 95.8%, and
 91.4% without the decay, so a regression of that size is caught), the ``paper`` mode's
-0.9%, and the gymnax figures of ``docs/gymnax*``.
+0.9%, and the gymnax figures of ``docs/gymnax*`` (at the derived defaults, and with
+chase-ball's settings for the tables that ran with those).
 """
 import json
 from pathlib import Path
@@ -38,31 +39,27 @@ def _random_fcs(result, seed=0):
 # (measured on 2 cores; each bar sits well inside the measured margin, see the
 # comments): payoff rise from the first block to the last, the paired test-payoff
 # gain over random FCSs, and the share of best FCSs that succeed from every test start.
+# The gymnax tasks run at their defaults (``default_config(env, selection="optimistic")``
+# and ``default_params``: the partitions and numbers derived from the task, issue 23),
+# nothing set, so a regression of the derived defaults fails here.
 SMALL = {
     # 16 learners, 10 blocks: payoff 0.18 -> 0.85 at 64 learners (test_honoured).
     "chase_ball": dict(env={}, config=dict(blocks=10), params={}, learners=16,
                        rise=0.3, gain=0.25, every=0.5),
-    # Trials capped at 200 steps, 10 blocks, the searched knobs of
-    # docs/gymnax/search_CartPole-v1_optimistic.json (rounded): measured payoff
-    # 0.09 -> 0.85, test payoff 0.94 vs 0.06 random, 69% succeed from all 10 starts.
-    "CartPole-v1": dict(env=dict(max_steps=200), config=dict(blocks=10),
-                        params=dict(alpha=0.075, epsilon=0.17, explore_final=0.077,
-                                    gamma=0.956, lambda_=0.945, q_init=16.5, q_max=1000.0),
-                        learners=16, rise=0.4, gain=0.5, every=0.3),
-    # 6 sets per input (36 rules), pure optimism (q_init 0 under -1 rewards, epsilon
-    # 0; Sutton & Barto's setting): measured 91% of 32 learners from all 10 starts,
-    # random FCSs 0.1%.
-    "MountainCar-v0": dict(env={}, config=dict(sets_per_input=6),
-                           params=dict(alpha=0.2, gamma=0.99, lambda_=0.9, epsilon=0.0,
-                                       q_init=0.0, q_max=1000.0),
-                           learners=16, rise=0.1, gain=0.15, every=0.5),
-    # 2 sets per input (64 rules instead of 729), 20 blocks, pure optimism: measured
-    # payoff 0.02 -> 0.21, test payoff 0.48 vs 0.10 for random FCSs (gain 6 SE), 81%
-    # from all 10 starts vs 6% (10 blocks: a gain of only 2.5 SE).
-    "Acrobot-v1": dict(env={}, config=dict(blocks=20, sets_per_input=2),
-                       params=dict(alpha=0.2, gamma=0.99, lambda_=0.9, epsilon=0.0,
-                                   q_init=0.0, q_max=1000.0),
-                       learners=16, rise=0.1, gain=0.2, every=0.4),
+    # The paper's protocol at the derived defaults (81 rules, gamma 0.96, q_init 22.8,
+    # epsilon 0, re-test pick): measured payoff 0.045 -> 0.99, test-payoff gain 0.98
+    # over random FCSs, 15 of 16 succeed from all 10 starts (random FCSs 0).
+    "CartPole-v1": dict(env={}, config={}, params={}, learners=16,
+                        rise=0.5, gain=0.5, every=0.6),
+    # Derived: 6 sets per input (36 rules), q_init -1 under -1 rewards, epsilon 0:
+    # measured payoff 0 -> 0.25, gain 0.32 (SE 0.024), 15 of 16 from all 10 starts
+    # (random FCSs 1 of 16).
+    "MountainCar-v0": dict(env={}, config={}, params={}, learners=16,
+                           rise=0.1, gain=0.15, every=0.6),
+    # Derived: 2 sets per input (64 rules instead of 729), q_init 0: measured payoff
+    # 0.019 -> 0.48, gain 0.58 (SE 0.036), 14 of 16 from all 10 starts (random 1).
+    "Acrobot-v1": dict(env={}, config={}, params={}, learners=16,
+                       rise=0.2, gain=0.2, every=0.6),
 }
 
 
@@ -168,26 +165,60 @@ def _gymnax_rows(folder):
     return {(row["task"], row["mode"]): row for row in rows}
 
 
+def _chase_ball_settings(env):
+    """sweeps/chase_ball_settings.py: 3 sets per input and chase-ball's numbers, the
+    defaults the tables "with chase-ball's settings" of docs/gymnax.md ran with."""
+    import sys
+    sys.path.insert(0, str(ROOT / "sweeps"))
+    try:
+        from chase_ball_settings import settings
+    finally:
+        sys.path.remove(str(ROOT / "sweeps"))
+    return settings(env, "optimistic")
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("folder, task, mode", [
     ("gymnax", "CartPole-v1", "optimistic"),
     ("gymnax", "MountainCar-v0", "optimistic"),
     ("gymnax_tuned", "CartPole-v1", "optimistic (tuned)"),
-    ("gymnax_acrobot", "Acrobot-v1", "optimistic"),
 ])
 def test_gymnax_headlines_reproduce(folder, task, mode):
-    """``python sweeps/gymnax_study.py`` rows (1000 learners, seed 0): success from all 10
-    test starts within the shipped CI. CartPole ~1 min, MountainCar ~30 s, tuned
-    CartPole ~1 min, Acrobot ~7 min on 2 cores.
+    """``python sweeps/gymnax_study.py --chase-ball-settings`` rows (1000 learners, seed
+    0): success from all 10 test starts within the shipped CI. CartPole ~1 min,
+    MountainCar ~30 s, tuned CartPole ~1 min on 2 cores. (Acrobot's row with
+    chase-ball's settings, 729 rules and 7.7 min, left the tier when the derived
+    defaults' row below took over as the Acrobot headline.)
 
     Catches: a regression of the gymnax learners or of the adapter the size of the
     CI (e.g. the adapter's payoff off by one step, which shifts every TD target)."""
     _needs(task)
     row = _gymnax_rows(folder)[(task, mode)]
     env = fqjax.make_env(task)
-    config = fqjax.default_config(env, selection="optimistic")
-    params = fqjax.default_params(config, env).replace(**(row.get("params") or {}))
+    config, params = _chase_ball_settings(env)
+    params = params.replace(**(row.get("params") or {}))
     r = fqjax.train(0, config, params, 1000, env)
     _, suc = fqjax.evaluate(r)
     _within(int(suc.all(axis=1).sum()), 1000, row["test_all"], row["test_all_ci95"],
             f"{task} {mode}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["CartPole-v1", "MountainCar-v0", "Acrobot-v1"])
+def test_gymnax_defaults_headlines_reproduce(task):
+    """docs/gymnax.md's table at the defaults: ``fqjax train --env TASK --selection
+    optimistic --learners 1000 --seed 2031`` (``docs/gymnax_defaults/TASK.json``),
+    success from all 10 test starts within the shipped CI, by lanes (the same bits as
+    lockstep). CartPole ~2 min, MountainCar ~1 min, Acrobot ~3 min on 2 cores.
+
+    Catches: a regression of the derived defaults the size of the CI (e.g. the
+    horizon cap of 25 steps lost: CartPole 89% -> 65% at H = 100)."""
+    _needs(task)
+    doc = json.loads((DOCS / "gymnax_defaults" / f"{task}.json").read_text())
+    env = fqjax.make_env(task)
+    config = fqjax.default_config(env, selection="optimistic")
+    r = fqjax.train(2031, config, fqjax.default_params(config, env), 1000, env,
+                    stepping="lanes")
+    _, suc = fqjax.evaluate(r)
+    _within(int(suc.all(axis=1).sum()), 1000, doc["test_all"], doc["test_all_ci95"],
+            f"{task} at its defaults")

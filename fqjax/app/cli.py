@@ -19,7 +19,9 @@ def _train_parser(sub):
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs/train", help="output folder (runs/train)")
     t.add_argument("--selection", choices=MODES["selection"], default="paper")
-    t.add_argument("--best", choices=MODES["best"], default="payoff")
+    t.add_argument("--best", choices=MODES["best"], default=None,
+                   help="how the best FCS of the last block is picked (default: payoff; "
+                        "optimistic from random starts: retest)")
     t.add_argument("--blocks", type=int, default=30)
     t.add_argument("--trials-per-block", type=int, default=10)
     t.add_argument("--no-camera", action="store_true", help="turn the camera model off")

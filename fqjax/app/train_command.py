@@ -95,7 +95,8 @@ def _setup(args):
     """The env, config and params the flags ask for."""
     env = make_env(args.env)
     config = default_config(env, selection=args.selection, blocks=args.blocks,
-                            trials_per_block=args.trials_per_block, best=args.best)
+                            trials_per_block=args.trials_per_block,
+                            **({} if args.best is None else {"best": args.best}))
     params = default_params(config, env)
     if args.no_camera:
         if not hasattr(params.env, "camera"):

@@ -4,7 +4,8 @@ environments by name.
 Modules: :mod:`~fqjax.env.protocol` (``Environment``, ``check_env``,
 ``check_fits``), :mod:`~fqjax.env.calls` (an env's functions on learner-last
 batches), :mod:`~fqjax.env.registry` (``make_env``, ``register_env``, ``resolve``,
-``spec``), :mod:`~fqjax.env.partitions` (fuzzy partitions from an env's ranges).
+``spec``), :mod:`~fqjax.env.partitions` (fuzzy partitions from an env's ranges),
+:mod:`~fqjax.env.derived` (the ``optimistic`` mode's settings from an env's facts).
 This layer (with :mod:`fqjax.config`, :mod:`fqjax.keys` and :mod:`fqjax.defaults`,
 the spec layer) imports only the layers below it (:mod:`fqjax.core` and the base
 modules) and the env package ``fqjax_envs`` on demand; never the learner, the

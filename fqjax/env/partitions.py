@@ -20,6 +20,7 @@ The rule base is always the full grid of the inputs' sets.
 from __future__ import annotations
 
 import math
+import weakref
 
 import jax
 import jax.numpy as jnp
@@ -35,10 +36,27 @@ PROBE_QUANTILES = (0.025, 0.975)
 
 def probe_episodes(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=None):
     """``episodes`` episodes of uniformly random commands from the env's random starts
-    (key ``seed``), as NumPy: (first observations ``f32[E, inputs]``, observations
-    after each step ``f32[E, T, inputs]``, rewards ``f32[E, T]``, terminal ``bool[E,
-    T]``, and ``ended bool[E, T]``: the episode had already ended before step t)."""
+    (key ``seed``), as read-only NumPy arrays: (first observations ``f32[E, inputs]``,
+    observations after each step ``f32[E, T, inputs]``, rewards ``f32[E, T]``,
+    terminal ``bool[E, T]``, and ``ended bool[E, T]``: the episode had already ended
+    before step t). Kept per env object and numbers: a sweep asks for every
+    configuration's defaults, and the probe compiles the env's episode."""
     params = env.params if params is None else params
+    leaves, tree = jax.tree.flatten(params)
+    key = (episodes, seed, str(tree), tuple(np.asarray(x).tobytes() for x in leaves))
+    try:
+        cache = _PROBES.setdefault(env, {})
+    except TypeError:                       # an env not weakly referable, or unhashable
+        cache = {}
+    if key not in cache:
+        cache[key] = _probe(env, episodes, seed, params)
+    return cache[key]
+
+
+_PROBES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _probe(env, episodes, seed, params):
     k = len(env.command_names)
     n_noise = getattr(env, "noise_size", 0)
     n_reset = getattr(env, "reset_noise_size", 0)
@@ -64,7 +82,10 @@ def probe_episodes(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=No
         return (jnp.asarray(obs, jnp.float32), *steps)
 
     out = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(seed), episodes))
-    return tuple(np.asarray(x) for x in out)
+    out = tuple(np.array(x) for x in out)
+    for x in out:
+        x.setflags(write=False)
+    return out
 
 
 def probe_observations(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=None):

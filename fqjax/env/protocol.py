@@ -56,6 +56,14 @@ class Environment(Protocol):
         with ``where``).
       spec: ``dict`` of ``make_env`` arguments that rebuild this env, recorded in
         results and FCS files (optional).
+      reward_range: ``(low, high)`` of the per-step reward (optional: the
+        ``optimistic`` mode's derived q_init and q guard read it, else the reward
+        range random commands show; the gymnax adapter declares it).
+      default_centers: recommended partitions, one tuple of centres per input
+        (optional: ``default_config`` uses them; chase-ball's).
+      recommended_params: ``{selection: {Params field: value}}`` the env
+        recommends (optional: ``default_params`` puts them over the derived
+        numbers; chase-ball's ``optimistic`` numbers).
 
     Functions (``key`` first, ``params`` last; see the module docstring for keys,
     noise and batching):

@@ -227,8 +227,8 @@ def _configuration(point: dict, source: str, env, base):
     for k, v in point.items():
         if k in CONFIG_FIELDS:
             _apply(kw, base_params, k, v, f"{source}: [[grid]] {k} = {v!r}")
-    try:
-        config = base_config.replace(**kw)
+    try:            # the configuration's own default partitions (they follow its selection)
+        config = base_config.replace(**kw) if "centers" in kw else default_config(env, **kw)
     except (ValueError, TypeError) as err:
         raise SweepError(f"{source}: configuration {point}: {err}") from None
     params = default_params(config, env)

@@ -1,0 +1,141 @@
+"""The ``optimistic`` mode's settings derived from an env's declared facts
+(:func:`derived_sets`, :func:`derived_numbers`; ``fqjax.default_config`` and
+``fqjax.default_params`` use them).
+
+No task name is looked up: the rules read only what every fqjax env declares and
+what random commands show, so they carry to an env nobody tuned them on. What
+they read: the trial length ``T = env.max_steps``, the number of inputs ``d`` and
+commands ``K``, the trial budget ``N = blocks x trials_per_block``, the per-step
+reward range ``[r_lo, r_hi]`` (``env.reward_range`` where declared, as the gymnax
+adapter does; else the smallest and largest step reward of the probe), and the
+probe itself: :data:`~fqjax.env.partitions.PROBE_EPISODES` episodes of uniformly
+random commands from the env's random starts, key 0
+(:func:`~fqjax.env.partitions.probe_episodes`, the probe behind the partitions of
+unbounded inputs).
+
+=====================  ========================================================
+discount               ``H = clip(T / 4, 10, 25)``, ``gamma = 1 - 1/H``
+optimism               ``q_init = min(U, V)``: ``U = r_hi (1 - gamma^T) / (1 - gamma)``
+                       if ``r_hi > 0`` else ``r_hi`` (the best discounted return the
+                       reward range allows), ``V`` the largest discounted
+                       return-to-go of any state the probe visited; 3 significant
+                       digits
+q guard                ``q_max = max(100, 2 max(|r_lo|, |r_hi|) (1 - gamma^T) / (1 - gamma))``
+exploration            ``epsilon = 0``: optimism alone explores (each rule tries its
+                       untried commands first)
+step sizes             ``alpha = 0.2``, ``lambda = 0.9``
+sets per input         ``m = (0.4 N / K)^(1/d)``; the nearest count, the nearest
+                       *even* count where ``d <= 2``; within [2, 6]; the same on
+                       every input (an env's own partitions, ``env.default_centers``,
+                       come first)
+best FCS               by re-test (``best="retest"``) where trials start at random
+                       (``start="random"``), by trial payoff where they cycle
+                       through the test starts (chase-ball's ``"paper"`` schedule)
+=====================  ========================================================
+
+docs/defaults_study/README.md gives each rule's evidence (train-and-test runs on
+CartPole, MountainCar, Acrobot, chase-ball and users' envs, on seeds the rules were
+not fitted on). An env may recommend numbers of its own on top
+(``env.recommended_params = {"optimistic": {...}}``: chase-ball's, found by
+``sweeps/best_search.py``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fqjax.config import MAX_RULES
+from fqjax.env.partitions import PROBE_EPISODES, probe_episodes
+
+#: The rules' constants (docs/defaults_study/README.md: where each comes from).
+HORIZON_FRACTION = 4.0          # H = T / 4 ...
+HORIZON_RANGE = (10.0, 25.0)    # ... within [10, 25] steps
+ALPHA, LAMBDA = 0.2, 0.9
+PAIRS_PER_TRIAL = 0.4           # rule x command pairs the grid offers per trial of the budget
+SETS_RANGE = (2, 6)
+EVEN_SETS_MAX_INPUTS = 2        # d <= 2: an even count of sets per input
+Q_GUARD = 2.0                   # q_max = max(100, 2 x the largest |discounted return|)
+Q_MAX_FLOOR = 100.0
+
+#: The learner numbers the rules set (the rest keep Params' defaults).
+DERIVED = ("alpha", "gamma", "lambda_", "epsilon", "q_init", "q_max")
+
+
+def derived_sets(env, trials: int) -> tuple[int, ...]:
+    """Sets per input for ``env`` over a budget of ``trials`` trials: the grid whose
+    rule x command pairs come closest to ``0.4 trials``, the same count on every
+    input, within [2, 6] (an even count where the env has at most 2 inputs: a set
+    boundary at the middle of each range, where a 1-D or 2-D task's vote must be
+    able to switch). The grid never exceeds ``MAX_RULES`` rules."""
+    d, k = len(env.obs_names), len(env.command_names)
+    m = (PAIRS_PER_TRIAL * trials / k) ** (1.0 / d)
+    n = 2 * max(1, round(m / 2)) if d <= EVEN_SETS_MAX_INPUTS else round(m)
+    n = max(SETS_RANGE[0], min(SETS_RANGE[1], n))
+    while n > SETS_RANGE[0] and n ** d > MAX_RULES:
+        n -= 1
+    return (n,) * d
+
+
+def derived_best(start: str) -> str:
+    """How the best FCS of the last block is picked under the start schedule
+    ``start``: where trials start at random, a trial's payoff says as much about its
+    start as about its FCS (the highest may be the easiest start), so the block's
+    FCSs are re-tested greedily from the test starts on a stream of their own
+    (``retest``: paired, +2 to +4 points of learners passing from all 10 test starts
+    on CartPole, MountainCar and Acrobot, development seed 0, 256 learners each;
+    docs/defaults_study/README.md); where trials cycle through the test starts
+    (``paper``), the trials' payoffs already compare the FCSs on them (``payoff``)."""
+    return "retest" if start == "random" else "payoff"
+
+
+def discount(env) -> float:
+    """``gamma = 1 - 1/H`` with the horizon ``H = clip(T/4, 10, 25)`` steps."""
+    lo, hi = HORIZON_RANGE
+    return 1.0 - 1.0 / min(hi, max(lo, env.max_steps / HORIZON_FRACTION))
+
+
+def derived_numbers(env, params=None) -> dict[str, float]:
+    """The learner numbers of :data:`DERIVED` for ``env`` (with its numbers ``params``,
+    default ``env.params``), by the rules of this module's docstring."""
+    params = env.params if params is None else params
+    T = int(env.max_steps)
+    gamma = discount(env)
+    rewards, live = _probe(env, params)
+    declared = getattr(env, "reward_range", None)
+    if declared is not None:
+        r_lo, r_hi = (float(x) for x in declared)
+    else:
+        seen = rewards[live]
+        r_lo, r_hi = float(seen.min()), float(seen.max())
+    reach = (1.0 - gamma ** T) / (1.0 - gamma)          # sum_{t<T} gamma^t
+    bound = r_hi * reach if r_hi > 0 else r_hi          # r_hi <= 0: at best one step of it
+    q_init = min(bound, best_return_to_go(rewards, live, gamma))
+    q_max = max(Q_MAX_FLOOR, Q_GUARD * max(abs(r_lo), abs(r_hi)) * reach)
+    return {"alpha": ALPHA, "gamma": gamma, "lambda_": LAMBDA, "epsilon": 0.0,
+            "q_init": _significant(q_init, 3), "q_max": _significant(q_max, 3)}
+
+
+def best_return_to_go(rewards, live, gamma: float) -> float:
+    """The largest discounted return-to-go (at ``gamma``) of any state visited in
+    episodes of per-step ``rewards f32[E, T]`` (``live[e, t]``: step t was taken)."""
+    g = np.zeros(rewards.shape[0])
+    best = -np.inf
+    for t in range(rewards.shape[1] - 1, -1, -1):
+        g = np.where(live[:, t], rewards[:, t], 0.0) + gamma * g
+        best = max(best, float(np.where(live[:, t], g, -np.inf).max()))
+    return best
+
+
+def _significant(x: float, digits: int) -> float:
+    """``x`` to ``digits`` significant digits (so that the last bits of the probe's
+    float32 arithmetic, which may differ between CPUs, do not reach the learners)."""
+    if x == 0 or not math.isfinite(x):
+        return float(x)
+    return float(round(x, digits - 1 - math.floor(math.log10(abs(x)))))
+
+
+def _probe(env, params):
+    """(per-step rewards ``f64[E, T]``, ``live bool[E, T]``) of the probe episodes."""
+    _, _, rewards, _, ended = probe_episodes(env, PROBE_EPISODES, 0, params)
+    return rewards.astype(np.float64), ~ended
