@@ -1,0 +1,225 @@
+"""The classical peer (issue 23): linear Sarsa(lambda) over tile coding, Sutton &
+Barto's settings, in JAX and vmapped over seeds, on a gymnax task through the same
+env protocol, the same trial budget and the same kind of greedy test as the fuzzy
+learner.
+
+Settings (Sutton & Barto, 2nd ed., section 10.1 and 12.7): 8 tilings of an 8 x 8 grid
+(a 9 x 9 grid per tiling, so that every offset tiling covers the range) over each
+pair of inputs (one pair on MountainCar), offset by (1, 3) / 8 of a tile per tiling
+(the book's asymmetric displacement); one weight vector per command; weights 0 (which
+is optimistic under -1 rewards), greedy with random tie-breaking, no other
+exploration; alpha = 0.5 / (active tiles), lambda = 0.9, gamma = 1, replacing traces;
+a terminal step bootstraps nothing, the time limit (a truncation) does. The inputs'
+ranges are fqjax.default_config's (the declared bounds; an unbounded input's 2.5-97.5%
+quantiles of random play). After the N trials the greedy policy is tested from 10
+random starts (gymnax's reset; the same kind of run as the fuzzy learner's test, not
+the same keys); a seed passes when all 10 succeed.
+
+    python sweeps/tile_sarsa.py --task MountainCar-v0 --seeds 256 --out docs/tile_sarsa/MountainCar-v0.json \\
+        --compare runs/defaults/MountainCar-v0/result.npz
+
+``--compare RESULT`` (a saved ``fqjax train`` run of the same task) adds the fuzzy
+learner's figures to the JSON and draws both steps-per-episode curves (the form of
+the book's Fig. 10.2) next to OUT as a PNG.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import fqjax
+from fqjax.studies import stats
+
+TILINGS, GRID = 8, 8
+ALPHA, LAMBDA, GAMMA = 0.5, 0.9, 1.0
+
+
+def tile_coder(ranges):
+    """(features per command, f(obs) -> i32[active] indices): 8 tilings of a
+    9 x 9 grid over each pair of inputs."""
+    d = len(ranges)
+    pairs = list(itertools.combinations(range(d), 2)) if d > 1 else [(0, 0)]
+    lo = jnp.asarray([r[0] for r in ranges], jnp.float32)
+    width = jnp.asarray([(r[1] - r[0]) / GRID for r in ranges], jnp.float32)
+    side = GRID + 1
+    per_tiling = side * side
+    offsets = jnp.arange(TILINGS, dtype=jnp.float32)[:, None] * jnp.asarray([1.0, 3.0]) / TILINGS
+
+    def active(obs):
+        z = (obs - lo) / width                                   # in tile widths
+        idx = []
+        for p, (i, j) in enumerate(pairs):
+            u = jnp.stack([z[i], z[j]])[None, :] + offsets       # [tilings, 2]
+            cell = jnp.clip(jnp.floor(u), 0, side - 1).astype(jnp.int32)
+            base = (p * TILINGS + jnp.arange(TILINGS)) * per_tiling
+            idx.append(base + cell[:, 0] * side + cell[:, 1])
+        return jnp.concatenate(idx)
+    return len(pairs) * TILINGS * per_tiling, len(pairs) * TILINGS, active
+
+
+def make_run(env, trials, test_runs=10):
+    params = env.params
+    config = fqjax.default_config(env, 2)                       # its centres: each input's range
+    ranges = [(c[0], c[-1]) for c in config.centers]
+    n_feat, n_active, active = tile_coder(ranges)
+    k = len(env.command_names)
+    alpha = ALPHA / n_active
+    n_noise = getattr(env, "noise_size", 0)
+    n_reset = getattr(env, "reset_noise_size", 0)
+    T = env.max_steps
+
+    def q_of(w, idx):
+        return w[:, idx].sum(axis=1)                             # f32[commands]
+
+    def greedy(q, key):
+        u = jax.random.uniform(key, q.shape)
+        return jnp.argmax(jnp.where(q == q.max(), u, -1.0))
+
+    def reset(key, start):
+        k_reset, _ = jax.random.split(key)
+        return env.reset(start, k_reset, jax.random.normal(k_reset, (n_reset,)), params)
+
+    def step(state, a, key):
+        return env.step(state, a, key, jax.random.normal(key, (n_noise,)), params)
+
+    def trial(w, key):
+        k_start, k_run = jax.random.split(key)
+        state, obs = reset(k_run, env.random_start(k_start, params))
+        idx = active(obs)
+        a = greedy(q_of(w, idx), jax.random.fold_in(k_run, 10**6))
+        e = jnp.zeros_like(w)
+
+        def body(carry, t):
+            w, e, state, idx, a, done, steps = carry
+            key = jax.random.fold_in(k_run, t)
+            k_step, k_tie = jax.random.split(key)
+            s2, obs2, r, term = step(state, a, k_step)
+            idx2 = active(jnp.asarray(obs2, jnp.float32))
+            q2 = q_of(w, idx2)
+            a2 = greedy(q2, k_tie)
+            target = r + jnp.where(term, 0.0, GAMMA * q2[a2])
+            delta = target - q_of(w, idx)[a]
+            e = GAMMA * LAMBDA * e
+            e = e.at[a, idx].set(1.0)                            # replacing traces
+            live = ~done
+            w = jnp.where(live, w + alpha * delta * e, w)
+            state = jax.tree.map(lambda o, n: jnp.where(live, n, o), state, s2)
+            done2 = done | jnp.asarray(term, bool)
+            carry = (w, e, state, jnp.where(live, idx2, idx), jnp.where(live, a2, a),
+                     done2, steps + live.astype(jnp.int32))
+            return carry, None
+
+        init = (w, e, state, idx, a, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
+        (w, _, state, _, _, done, steps), _ = jax.lax.scan(body, init, jnp.arange(T))
+        return w, (steps, jnp.asarray(env.success(state, params), bool))
+
+    def test(w, key):
+        def one(i):
+            kk = jax.random.fold_in(key, i)
+            k_start, k_run = jax.random.split(kk)
+            state, obs = reset(k_run, env.test_start(i, k_start, params))
+
+            def body(carry, t):
+                state, obs, done = carry
+                k_step, k_tie = jax.random.split(jax.random.fold_in(k_run, t))
+                a = greedy(q_of(w, active(jnp.asarray(obs, jnp.float32))), k_tie)
+                s2, obs2, _, term = step(state, a, k_step)
+                state = jax.tree.map(lambda o, n: jnp.where(done, o, n), state, s2)
+                obs = jnp.where(done, obs, obs2)
+                return (state, obs, done | jnp.asarray(term, bool)), None
+            (state, _, _), _ = jax.lax.scan(body, (state, jnp.asarray(obs, jnp.float32),
+                                                   jnp.zeros((), bool)), jnp.arange(T))
+            return jnp.asarray(env.success(state, params), bool)
+        return jax.vmap(one)(jnp.arange(test_runs))
+
+    def run(key):
+        k_train, k_test = jax.random.split(key)
+        w = jnp.zeros((k, n_feat), jnp.float32)
+        w, (steps, success) = jax.lax.scan(trial, w, jax.random.split(k_train, trials))
+        return steps, success, test(w, k_test)
+
+    return jax.jit(jax.vmap(run)), n_feat, n_active
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", default="MountainCar-v0")
+    ap.add_argument("--seeds", type=int, default=256)
+    ap.add_argument("--seed", type=int, default=2031)
+    ap.add_argument("--trials", type=int, default=300)
+    ap.add_argument("--max-steps", type=int, default=None)
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--compare", default=None, metavar="RESULT",
+                    help="a saved fqjax run (result.npz) of the same task to draw beside")
+    a = ap.parse_args()
+    env = fqjax.make_env(a.task, **({} if a.max_steps is None else {"max_steps": a.max_steps}))
+    run, n_feat, n_active = make_run(env, a.trials)
+    keys = jax.random.split(jax.random.PRNGKey(a.seed), a.seeds)
+    t0 = time.perf_counter()
+    steps, success, test = jax.block_until_ready(run(keys))
+    wall = time.perf_counter() - t0
+    steps, success, test = (np.asarray(x) for x in (steps, success, test))
+    every = test.all(axis=1)
+    rate, lo, hi = stats.wilson_ci(int(every.sum()), every.size)
+    row = {"task": a.task, "method": "tile-coded Sarsa(lambda)", "seeds": a.seeds,
+           "seed": a.seed, "trials": a.trials, "max_steps": env.max_steps,
+           "features_per_command": n_feat, "active_tiles": n_active,
+           "alpha": ALPHA / n_active, "lambda": LAMBDA, "gamma": GAMMA,
+           "test_all": rate, "test_all_ci95": [lo, hi],
+           "test_success_per_run": float(test.mean()),
+           "success_last_block": float(success[:, -10:].mean()),
+           "steps_per_learner": float(steps.sum(1).mean()),
+           "steps_per_trial_mean": steps.mean(0).tolist(), "wall_s": wall}
+    print(f"{a.task}: {a.seeds} seeds, {a.trials} trials; success from all 10 test starts "
+          f"{rate:.3f} [{lo:.3f}, {hi:.3f}], per run {test.mean():.3f}; last block success "
+          f"{row['success_last_block']:.3f}; steps per learner {row['steps_per_learner']:,.0f}; "
+          f"steps per trial 1/10/50/100/last: "
+          f"{', '.join(f'{steps.mean(0)[i]:.0f}' for i in (0, 9, 49, 99, a.trials - 1) if i < a.trials)}; "
+          f"{wall:.1f} s (compile included)")
+    if a.compare:
+        row["fuzzy"] = compare(a.compare, row, a.out)
+    if a.out:
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(json.dumps(row, indent=1) + "\n")
+
+
+def compare(path, row, out):
+    """The fuzzy learner's steps per trial and test figures from a saved run, and
+    (with ``out``) both curves drawn to OUT's stem + ``.png``."""
+    r = fqjax.load_result(path)
+    _, suc = fqjax.evaluate(r)
+    every = suc.all(axis=1)
+    rate, lo, hi = stats.wilson_ci(int(every.sum()), every.size)
+    steps = np.asarray(r.steps)
+    fuzzy = {"result": str(path), "learners": int(steps.shape[0]), "test_all": rate,
+             "test_all_ci95": [lo, hi], "steps_per_learner": float(steps.sum(1).mean()),
+             "steps_per_trial_mean": steps.mean(0).tolist()}
+    if out:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(figsize=(6, 3.6))
+        x = np.arange(1, len(row["steps_per_trial_mean"]) + 1)
+        ax.plot(x, row["steps_per_trial_mean"],
+                label=f"tile-coded Sarsa(λ), {row['seeds']} seeds: {row['test_all']:.1%} pass")
+        ax.plot(np.arange(1, steps.shape[1] + 1), fuzzy["steps_per_trial_mean"],
+                label=f"fqjax optimistic, {fuzzy['learners']} learners: {rate:.1%} pass")
+        ax.set_yscale("log")
+        ax.set_xlabel("episode (trial)")
+        ax.set_ylabel("steps per episode (mean)")
+        ax.set_title(f"{row['task']} (time limit {row['max_steps']} steps)")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(Path(out).with_suffix(".png"), dpi=110)
+    return fuzzy
+
+
+if __name__ == "__main__":
+    main()
