@@ -80,8 +80,10 @@ def default_params(config: Config | None = None, env=None) -> Params:
     env's ``recommended_params[config.selection]`` (a dict of Params fields) goes
     on top: chase-ball recommends ``optimistic``'s numbers found by
     ``sweeps/best_search.py`` (alpha 0.13, gamma 0.975, lambda 0.75, epsilon 0.025
-    decaying to 1% of it, q_init 0.75). ``f_init`` is 0.5 (= 0.5 eta at the default
-    eta = 1; it does not follow eta).
+    decaying to 1% of it, q_init 0.75). The numbers are derived together, once: a
+    number changed afterwards (``params.replace(gamma=0.99)``, ``--set gamma=0.99``)
+    does not re-derive the others (q_init stays the one for the derived gamma).
+    ``f_init`` is 0.5 (= 0.5 eta at the default eta = 1; it does not follow eta).
     """
     env = resolve(env)
     kw = {}

@@ -26,7 +26,9 @@ A sweep file::
 Grid keys name a ``Config`` field (static: one compiled program per distinct
 config), a ``Params`` field, or ``env.NAME`` (a number of the env's params). The
 base config is ``fqjax.default_config(env)`` (partitions from the env's inputs)
-changed by ``[config]``. Everything is checked before anything
+changed by ``[config]``; each configuration's partitions and default params are those
+``default_config(env, **its Config fields)`` / ``default_params`` give (an optimistic
+configuration gets that mode's derived ones) unless ``[config]`` sets ``centers``. Everything is checked before anything
 compiles; errors name the key. ``run_sweep`` groups configurations that share
 static structure, runs each group's learners (configs x seeds, params batched) in
 fixed-size chunks, and writes each finished chunk atomically, so re-running on
