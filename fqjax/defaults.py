@@ -41,11 +41,12 @@ def default_config(env=None, sets_per_input=None, **overrides) -> Config:
     env = resolve(env)
     start = getattr(env, "start", None) or getattr(env, "default_start", "random")
     kw = {"num_actions": len(env.command_names), "start": start}
-    if overrides.get("selection") == "optimistic":
+    optimistic = overrides.get("selection", _CONFIG_DEFAULTS["selection"]) == "optimistic"
+    if optimistic:
         kw["best"] = derived_best(overrides.get("start", start))
     if "centers" not in overrides:
         if sets_per_input is None:
-            sets_per_input = _default_sets(env, overrides)
+            sets_per_input = _default_sets(env, overrides, optimistic)
         kw["centers"] = default_centers(env, sets_per_input)
     elif sets_per_input is not None:
         raise ValueError("give centers or sets_per_input, not both")
@@ -53,12 +54,12 @@ def default_config(env=None, sets_per_input=None, **overrides) -> Config:
     return Config(**kw)
 
 
-def _default_sets(env, overrides):
+def _default_sets(env, overrides, optimistic):
     """The sets per input ``default_config`` uses when none are given."""
     own = getattr(env, "default_centers", None)
     if own is not None:
         return tuple(len(c) for c in own)
-    if overrides.get("selection", _CONFIG_DEFAULTS["selection"]) != "optimistic":
+    if not optimistic:
         return 3
     trials = (overrides.get("blocks", _CONFIG_DEFAULTS["blocks"])
               * overrides.get("trials_per_block", _CONFIG_DEFAULTS["trials_per_block"]))

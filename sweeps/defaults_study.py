@@ -39,6 +39,7 @@ import numpy as np
 from flax import struct
 
 import fqjax
+from fqjax.env import derived
 from fqjax.env.partitions import PROBE_EPISODES, probe_episodes
 
 # -- the user env of tests/test_user_env.py (written there from the protocol's docs) ----
@@ -194,14 +195,9 @@ def discounted_sum(gamma, T):
 
 
 def best_return_to_go(pr, gamma):
-    """The largest discounted return-to-go of any state the probe visited."""
-    r = pr["reward_steps"]
-    g = np.zeros(r.shape[0])
-    best = -np.inf
-    for t in range(r.shape[1] - 1, -1, -1):
-        g = r[:, t] + gamma * g
-        best = max(best, float(np.where(pr["live"][:, t], g, -np.inf).max()))
-    return best
+    """The largest discounted return-to-go of any state the probe visited (the rule
+    fqjax's defaults use: ``fqjax.env.derived.best_return_to_go``)."""
+    return derived.best_return_to_go(pr["reward_steps"], pr["live"], gamma)
 
 
 def input_ranges(env, pr, rules):
