@@ -10,7 +10,9 @@ line, reports, figures, bench).
 Names are re-exported lazily (PEP 562), so that ``fqjax.deploy`` imports without
 JAX and ``fqjax.core`` (the paper's equations) without any environment. Importing
 fqjax gives JAX one CPU device per core when nobody chose a count and JAX has
-not started yet (:mod:`fqjax.population.devices`).
+not started yet (:mod:`fqjax.population.devices`), and lets XLA:CPU compile the
+trainer's small loops into one kernel each (:mod:`fqjax.xla_options`; the same
+bits, faster).
 """
 from __future__ import annotations
 
@@ -93,7 +95,9 @@ def __dir__():
 
 try:  # a missing (or broken) JAX must not stop `import fqjax.deploy`
     if importlib.util.find_spec("jax") is not None:
+        from fqjax import xla_options as _xla_options
         from fqjax.population import devices as _devices
         _devices.configure()
+        _xla_options.configure_small_loops(_devices.planned_cpu_devices(), _devices.cores())
 except ImportError:
     pass

@@ -55,7 +55,9 @@ def one(task: str, learners: int, stepping: str, lanes: int | None, once: bool, 
         second = time.perf_counter() - t0
     np.savez(save, steps=r.steps, payoff=r.payoff, best=r.best_fcs)
     steps = int(r.steps.sum())
+    from fqjax import xla_options
     print(json.dumps(dict(task=task, learners=learners, stepping=stepping, lanes=lanes,
+                          small_loops=xla_options.SMALL_LOOPS,
                           first_s=first, compiled_s=second, steps=steps,
                           slowest_learner_steps=int(r.steps.sum(1).max()),
                           devices=len(jax.devices()))))
@@ -83,7 +85,7 @@ def main(argv=None):
     ap.add_argument("--tasks", nargs="+", default=list(TASKS))
     ap.add_argument("--learners", type=int, default=None,
                     help="learners per task (default: 1024; Acrobot-v1 256)")
-    ap.add_argument("--lanes", type=int, nargs="+", default=[64, 128])
+    ap.add_argument("--lanes", type=int, nargs="*", default=[64, 128])
     ap.add_argument("--rounds", type=int, default=2, help="alternating rounds")
     ap.add_argument("--once", action="store_true", help="one call per process (no "
                     "compiled-rate second call)")
@@ -91,9 +93,14 @@ def main(argv=None):
                     help="3 sets per input and chase-ball's numbers (sweeps/chase_ball_settings.py):"
                          " the defaults docs/lanes/ was measured with")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--keep", default=None, help="keep each run's steps, payoffs and best "
+                    "FCSs here (npz), to compare with another run's")
     a = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        if a.keep:
+            Path(a.keep).mkdir(parents=True, exist_ok=True)
+            tmp = a.keep
         for task in a.tasks:
             n = a.learners or TASKS.get(task, 1024)
             variants = [("lockstep", None)] + [("lanes", k) for k in a.lanes]

@@ -29,6 +29,7 @@ from fqjax.population.layout import CHUNK_PER_DEVICE
 from fqjax.population.params import broadcast_params
 from fqjax.population.train import train
 from fqjax.testing import reference
+from fqjax.xla_options import small_loops_active
 
 
 def _median_time(fn, repeats):
@@ -195,7 +196,8 @@ def machine_facts():
     return {"cpu": cpu, "cores": os.cpu_count(), "jax": jax.__version__,
             "jaxlib": jaxlib.__version__, "devices": len(jax.local_devices()),
             "device_kind": jax.local_devices()[0].device_kind,
-            "platform": jax.default_backend(), "xla_flags": os.environ.get("XLA_FLAGS", "")}
+            "platform": jax.default_backend(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "small_loop_kernels": small_loops_active()}
 
 
 def protocol_row(n, config=None, params=None, env=None):
@@ -341,7 +343,8 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
     params = default_params(config, env)
     facts = machine_facts()
     log(f"fqjax bench on {facts['cpu']} ({facts['cores']} cores), {facts['devices']} "
-        f"{facts['platform']} device(s), jax {facts['jax']}")
+        f"{facts['platform']} device(s), jax {facts['jax']}, small loops as one kernel: "
+        f"{'on' if facts['small_loop_kernels'] else 'off'} (fqjax.xla_options)")
     rows = _trainer_rows(sizes, config, params, env, repeats, log)
     users = _train_rows(sizes, config, params, repeats, log)
     ref = numpy_reference_row(config, params)

@@ -49,6 +49,26 @@ def configure() -> str:
     return STATUS
 
 
+def planned_cpu_devices() -> int | None:
+    """The CPU devices JAX will make, as far as ``configure`` can tell before the
+    backend starts (None: unknown)."""
+    if STATUS == "set":
+        return cores()
+    flag = "xla_force_host_platform_device_count="
+    for part in os.environ.get("XLA_FLAGS", "").split():
+        if flag in part:
+            try:
+                return int(part.split(flag, 1)[1])
+            except ValueError:
+                return None
+    try:
+        import jax
+    except ImportError:
+        return None
+    n = jax.config.jax_num_cpu_devices
+    return n if n > 0 else None
+
+
 _warned = False
 
 
