@@ -98,6 +98,6 @@ try:  # a missing (or broken) JAX must not stop `import fqjax.deploy`
         from fqjax import xla_options as _xla_options
         from fqjax.population import devices as _devices
         _devices.configure()
-        _xla_options.configure_small_loops(_devices.planned_cpu_devices(), _devices.cores())
+        _xla_options.configure_small_loops(_devices.PLANNED, _devices.cores())
 except ImportError:
     pass

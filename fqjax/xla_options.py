@@ -20,7 +20,7 @@ where each CPU device has one core, as fqjax's own device count gives
 (:func:`configure_small_loops`); XLA still leaves a loop to thunks when its body
 holds something a single kernel cannot run (library calls, sorts, custom fusions).
 Measured on a 2-core AMD EPYC, 2 CPU devices (``docs/speed.md``): the same bits on
-every env in lockstep and on lanes, and 14-26% more learner-steps per second on
+every env in lockstep and on lanes, and 5-41% more learner-steps per second on
 most rows of ``fqjax bench``. Only the CPU backend reads the option.
 """
 from __future__ import annotations
@@ -68,7 +68,7 @@ def configure_small_loops(cpu_devices: int | None, cores: int) -> str:
     takes one value of the flag: a second would replace theirs) or
     ``FQJAX_SMALL_LOOPS=0``. A loop compiled into one kernel runs on one thread,
     so where a device has several cores XLA's own threading wins (one device on 2
-    cores: 23% slower with the option). Results are the same bits either way; only
+    cores: 24% slower with the option). Results are the same bits either way; only
     the speed differs."""
     global SMALL_LOOPS
     flags = os.environ.get("XLA_FLAGS", "")

@@ -43,7 +43,7 @@ def test_import_sets_the_option_unless_the_user_chose():
 @pytest.mark.skipif(cores() < 2, reason="needs a device with several cores")
 def test_left_off_where_a_device_has_several_cores():
     """One device on several cores: XLA's threads within the device are worth more
-    than one kernel per loop (measured: 23% slower with the option on 2 cores)."""
+    than one kernel per loop (measured: 24% slower with the option on 2 cores)."""
     assert _run(_STATUS, JAX_NUM_CPU_DEVICES="1") == ["threads", False]
     assert _run(_STATUS, XLA_FLAGS="--xla_force_host_platform_device_count=1") == [
         "threads", False]

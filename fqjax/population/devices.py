@@ -18,6 +18,9 @@ import warnings
 #: What ``configure`` did: "set", "user" (the user chose), "late" (JAX had
 #: started), "absent" (no JAX) or None (not run).
 STATUS = None
+#: The CPU devices JAX will make, as ``configure`` saw before the backend started
+#: (None: unknown).
+PLANNED = None
 
 
 def cores() -> int:
@@ -29,9 +32,13 @@ def cores() -> int:
 
 def configure() -> str:
     """Gives JAX one CPU device per core if nobody chose and JAX has not started."""
-    global STATUS
-    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+    global STATUS, PLANNED
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
         STATUS = "user"
+        counts = [part.split("=", 1)[-1] for part in flags.split()
+                  if "xla_force_host_platform_device_count=" in part]
+        PLANNED = int(counts[-1]) if counts and counts[-1].isdigit() else None
         return STATUS
     try:
         import jax
@@ -41,32 +48,13 @@ def configure() -> str:
         return STATUS
     if jax.config.jax_num_cpu_devices != -1:
         STATUS = "user"
+        PLANNED = jax.config.jax_num_cpu_devices if jax.config.jax_num_cpu_devices > 0 else None
     elif xla_bridge.backends_are_initialized():
         STATUS = "late"
     else:
         jax.config.update("jax_num_cpu_devices", cores())
-        STATUS = "set"
+        STATUS, PLANNED = "set", cores()
     return STATUS
-
-
-def planned_cpu_devices() -> int | None:
-    """The CPU devices JAX will make, as far as ``configure`` can tell before the
-    backend starts (None: unknown)."""
-    if STATUS == "set":
-        return cores()
-    flag = "xla_force_host_platform_device_count="
-    for part in os.environ.get("XLA_FLAGS", "").split():
-        if flag in part:
-            try:
-                return int(part.split(flag, 1)[1])
-            except ValueError:
-                return None
-    try:
-        import jax
-    except ImportError:
-        return None
-    n = jax.config.jax_num_cpu_devices
-    return n if n > 0 else None
 
 
 _warned = False
