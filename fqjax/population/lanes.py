@@ -3,19 +3,24 @@
 Each device holds ``L`` *lanes* and a *queue* of the learners it runs. A lane is one
 learner somewhere in its protocol: in trial ``t``, at step ``carry.steps`` of it.
 One *tick* steps every lane once (:func:`fqjax.learner.trial.step`); a lane whose
-trial has just ended (terminal, or at the time limit) keeps the trial's payoff,
-success, steps (and in the last block its FCS) in its own history and begins its
-next trial at once (:func:`~fqjax.learner.trial.end` then
+trial has ended (terminal, or at the time limit) keeps the trial's payoff, success,
+steps (and in the last block its FCS) in its own history and begins its next trial
+within a few ticks (:func:`~fqjax.learner.trial.end` then
 :func:`~fqjax.learner.trial.begin`, with the trial's own random numbers, start and
 exploration rate). A lane whose learner has finished its whole protocol waits; once
 enough lanes wait (or the tick budget is spent) the device writes their learners'
 histories and final states out to the queue-sized record and gives those lanes the
-next learners of the queue. So no learner waits for another's trial, block or
-chunk; the device runs until its queue is empty and its last lane done.
+next learners of the queue, whose first trial is then *pending*. So no learner
+waits for another's trial, block or chunk; the device runs until its queue is empty
+and its last lane done.
 
 Two loops: the inner one ticks and touches only lane-sized arrays; the outer one
-flushes and refills, the only place that writes queue-sized arrays (a queue-sized
-buffer in the inner loop made XLA copy it every tick).
+ends and begins trials, an eighth of the lanes at a time and on those lanes only
+(:func:`_advance`), and flushes and refills, the only place that writes queue-sized
+arrays (a queue-sized buffer in the inner loop made XLA copy it every tick). Neither
+holds a scatter or a sort (entries are written with dynamic-update-slices), so that
+where small loops are on (:mod:`fqjax.xla_options`) XLA:CPU compiles the whole
+device loop into one kernel.
 
 Every lane computes exactly what the lockstep trainer computes for its learner: the
 same functions on the same random streams (keyed by learner, trial and step:
@@ -35,6 +40,7 @@ from jax.sharding import PartitionSpec as P
 
 from fqjax import keys
 from fqjax.config import Config
+from fqjax.core import ga
 from fqjax.learner import schedules
 from fqjax.learner.randoms import draw_trial, step_uniforms
 from fqjax.learner.state import LearnerState
@@ -60,10 +66,12 @@ class Lanes(NamedTuple):
     carry: Carry            # where its current trial is
     key: Any                # u32[2, L] the learner's key
     params: Any             # Params [L] the learner's params
-    params_t: Any           # Params [L] the params of its current trial (schedule applied)
+    explore: Any            # f32[2, L] epsilon and p_mut of its current trial (schedule
+                            # applied: :func:`_params_t`)
     k_ga: Any               # u32[2, L] the trial's GA key (ga_period="step")
     t: Any                  # i32[L] the current trial
     slot: Any               # i32[L] the learner's place in the queue (-1: idle)
+    pending: Any            # bool[L] its trial t has not begun (ctx and carry are stale)
     history: History
 
 
@@ -97,6 +105,17 @@ def _buffered(pred, fn):
     return jax.lax.cond(pred, fn, zeros)
 
 
+def _explore(params):
+    """f32[2, L]: the exploration rates of ``params`` (epsilon, p_mut: what the
+    schedule changes from trial to trial)."""
+    return jnp.stack([params.epsilon, params.p_mut])
+
+
+def _params_t(params, explore):
+    """The learner's ``params`` with its current trial's exploration rates."""
+    return params.replace(epsilon=explore[0], p_mut=explore[1])
+
+
 def _busy(lanes: Lanes, config: Config):
     """bool[L]: the lane holds a learner that has trials left."""
     return (lanes.slot >= 0) & (lanes.t < config.num_trials)
@@ -112,53 +131,128 @@ def _over(lanes: Lanes, env):
     return lanes.carry.done | (lanes.carry.steps >= env.max_steps)
 
 
-def _begin(lanes: Lanes, mask, config: Config, env) -> Lanes:
-    """Lanes ``mask`` begin their trial ``lanes.t``: its random numbers from the trial
-    key, its start, the exploration rate of trial t, the GA's winners, the reset."""
-    tkey = keys.trial_key(lanes.key, lanes.t)
+def _begin(lanes: Lanes, some, config: Config, env):
+    """Every lane of ``lanes`` begins its trial ``lanes.t``: its random numbers from
+    the trial key, its start, the exploration rates of trial t, the GA's winners, the
+    reset; returns (ctx, carry, explore, k_ga). ``some``: a traced bool, true (the
+    predicate of the ``cond`` below: a constant one XLA would fold away)."""
+    def hashes(key, t):
+        """One lane's trial key and GA uniforms, without a lane axis, so that XLA
+        vectorises the hashes over the rules, not over a few lanes (on 2 lanes the
+        [3, rules, 2] draw ran almost scalar). Integer hashes and exact conversions:
+        the same bits in any layout. (The rest stays lane-last, laid out as in the
+        lockstep trainer: vmapped, a random start's arithmetic fused otherwise and
+        moved q's last bit.)"""
+        tkey = keys.trial_key(key, t)
+        return tkey, ga.draw_uniforms(keys.trial_keys(tkey)[0], config.num_rules)
+
+    def draw():
+        tkey, u_ga = jax.vmap(hashes, in_axes=-1, out_axes=-1)(lanes.key, lanes.t)
+        rand = draw_trial(tkey, config, env)._replace(u_ga=u_ga)
+        return rand, keys.trial_keys(tkey)[0], _explore(
+            schedules.at_trial(lanes.params, lanes.t, config))
     # The trial's keys and random numbers as buffers (a ``cond`` bounds XLA's fusion;
     # XLA:CPU drops optimization barriers): else XLA fuses the hashes into each of
     # their consumers (the winners' one-hot, each table's column) and recomputes them
     # per action and table (2.7 ms instead of 15 us for 64 chase-ball lanes).
     # The exploration schedule's cos likewise: fused into the winners' one-hot it made
     # that loop scalar (a libm call).
-    tkey, rand, k_ga, params_t = _buffered(jnp.any(mask), lambda: (
-        tkey, draw_trial(tkey, config, env), keys.trial_keys(tkey)[0],
-        schedules.at_trial(lanes.params, lanes.t, config)))
+    rand, k_ga, explore = _buffered(some, draw)
     start = trial_start(rand, lanes.t, lanes.params, config, env)
-    ctx, carry = begin(rand, lanes.learner, start, params_t, config, env)
-    return lanes._replace(ctx=_where(mask, ctx, lanes.ctx), carry=_where(mask, carry, lanes.carry),
-                          params_t=_where(mask, params_t, lanes.params_t),
-                          k_ga=_where(mask, k_ga, lanes.k_ga))
+    ctx, carry = begin(rand, lanes.learner, start, _params_t(lanes.params, explore), config, env)
+    return ctx, carry, explore, k_ga
 
 
-def _end_trials(lanes: Lanes, ended, first: int, config: Config, env) -> Lanes:
-    """The lanes whose trial ended: the tables written back, the trial kept in the
-    lane's history, the next trial begun (unless the protocol is over)."""
-    state, out = end(lanes.ctx, lanes.carry, lanes.learner, lanes.params_t, config, env)
-    lanes = lanes._replace(learner=_where(ended, state, lanes.learner))
+def _first(mask, width: int):
+    """i32[width]: the first ``width`` lanes where ``mask`` (bool[L]) holds, in lane
+    order; ``L`` (out of range) where fewer hold. (Reductions only: a sort or a
+    scatter in the segment keeps XLA:CPU from compiling its loop into one kernel.)"""
+    n = mask.shape[0]
+    rank = jnp.cumsum(mask.astype(jnp.int32)) - 1
+    hit = mask[None, :] & (rank[None, :] == jnp.arange(width, dtype=jnp.int32)[:, None])
+    return jnp.where(jnp.any(hit, axis=1), jnp.argmax(hit, axis=1).astype(jnp.int32), n)
+
+
+def _core(lanes: Lanes) -> Lanes:
+    """The lanes without their history (what a trial's end and start read)."""
+    return lanes._replace(history=None)
+
+
+def _column(x, i):
+    """``x[..., i:i + 1]`` for a traced ``i`` (clamped into range)."""
+    return jax.lax.dynamic_slice_in_dim(x, i, 1, axis=x.ndim - 1)
+
+
+def _set_columns(tree, index, sub, ok):
+    """``tree``'s last-axis entries ``index[w]`` set to ``sub``'s entries ``w`` (every
+    leaf, lane or learner axis last) where ``ok[w]``; the others unchanged.
+
+    One dynamic-update-slice per entry and leaf, not a scatter: a scatter in the
+    segment keeps XLA:CPU from compiling its loop into one kernel, and the loop's
+    thunks then cost more than the work (on 16 CartPole lanes, about 100 us each
+    time trials end and begin, against about 10 us a tick)."""
+    def body(w, tree):
+        def one(x, y):
+            old = _column(x, index[w])
+            new = jnp.where(ok[w], _column(y, w), old)
+            return jax.lax.dynamic_update_slice_in_dim(x, new, index[w], axis=x.ndim - 1)
+        return jax.tree.map(one, tree, sub)
+    return jax.lax.fori_loop(0, index.shape[0], body, tree)
+
+
+def _set_cells(x, rows, index, values, ok):
+    """``x[rows[w], ..., index[w]] = values[..., w]`` where ``ok[w]`` (``x``: [rows, ...,
+    L]; one dynamic-update-slice per entry)."""
+    def body(w, x):
+        at = (rows[w],) + (0,) * (x.ndim - 2) + (index[w],)
+        size = (1,) + x.shape[1:-1] + (1,)
+        old = jax.lax.dynamic_slice(x, at, size)
+        new = jnp.where(ok[w], values[..., w].reshape(size).astype(x.dtype), old)
+        return jax.lax.dynamic_update_slice(x, new, at)
+    return jax.lax.fori_loop(0, index.shape[0], body, x)
+
+
+def _advance(lanes: Lanes, todo, first: int, width: int, config: Config, env) -> Lanes:
+    """Up to ``width`` lanes of ``todo`` (the first of them) move on: a lane whose trial
+    ended has its tables written back and the trial kept in its history; then each
+    lane with a trial left (the next one, or a fresh learner's first: ``pending``)
+    begins it. The work is done on those lanes only, gathered into a ``width``-lane
+    batch: a trial's start draws 3 x rules uniforms per lane and runs the GA over
+    every rule, and on every lane it cost as much as several ticks. The other lanes
+    of ``todo`` move on at a later call."""
     h, n = lanes.history, lanes.t.shape[0]
-    lane = jnp.arange(n)
-    row = jnp.where(ended, lanes.t - first, h.payoff.shape[0])         # out of range: dropped
-    last = lanes.t - (config.num_trials - config.trials_per_block)
-    wrow = jnp.where(ended & (last >= 0), last, h.winners.shape[0])
-    rules = jnp.arange(out.winners.shape[0])[:, None]
-    h = History(payoff=h.payoff.at[row, lane].set(out.payoff, mode="drop"),
-                success=h.success.at[row, lane].set(jnp.asarray(out.success, bool), mode="drop"),
-                steps=h.steps.at[row, lane].set(out.steps, mode="drop"),
-                winners=h.winners.at[wrow[None, :], rules, lane[None, :]].set(out.winners,
-                                                                              mode="drop"))
-    lanes = lanes._replace(t=lanes.t + ended.astype(jnp.int32), history=h)
-    return _begin(lanes, ended & (lanes.t < config.num_trials), config, env)
+    index = _first(todo, width)
+    ok = index < n
+    sub = _take(_core(lanes), index)
+    ended = ok & ~sub.pending
+    state, out = end(sub.ctx, sub.carry, sub.learner, _params_t(sub.params, sub.explore),
+                     config, env)
+    t = sub.t + ended.astype(jnp.int32)
+    learner = _where(ended, state, sub.learner)
+    ctx, carry, explore, k_ga = _begin(sub._replace(learner=learner, t=t), jnp.any(ok), config,
+                                       env)
+    row = sub.t - first
+    last = sub.t - (config.num_trials - config.trials_per_block)
+    h = History(payoff=_set_cells(h.payoff, row, index, out.payoff, ended),
+                success=_set_cells(h.success, row, index, jnp.asarray(out.success, bool), ended),
+                steps=_set_cells(h.steps, row, index, out.steps, ended),
+                winners=_set_cells(h.winners, last, index, out.winners, ended & (last >= 0)))
+    begins = ok & (t < config.num_trials)
+    learner, t, pending = _set_columns((lanes.learner, lanes.t, lanes.pending), index,
+                                       (learner, t, jnp.zeros_like(ok)), ok)
+    ctx, carry, explore, k_ga = _set_columns((lanes.ctx, lanes.carry, lanes.explore, lanes.k_ga),
+                                             index, (ctx, carry, explore, k_ga), begins)
+    return lanes._replace(learner=learner, t=t, pending=pending, ctx=ctx, carry=carry,
+                          explore=explore, k_ga=k_ga, history=h)
 
 
 def _tick(lanes: Lanes, config: Config, env) -> Lanes:
     """Every lane in a trial steps once (a lane whose trial has ended waits: its
     tables frozen by the step, its env state and done flag here)."""
-    live = _busy(lanes, config) & ~_over(lanes, env)
+    live = _busy(lanes, config) & ~_over(lanes, env) & ~lanes.pending
     carry = lanes.carry._replace(done=lanes.carry.done | ~live)
     carry = step(lanes.ctx, carry.steps, carry, lambda s: step_uniforms(lanes.k_ga, s, config),
-                 lanes.params_t, config, env)
+                 _params_t(lanes.params, lanes.explore), config, env)
     return lanes._replace(carry=carry._replace(
         done=jnp.where(live, carry.done, lanes.carry.done),
         env_state=_where(live, carry.env_state, lanes.carry.env_state)))
@@ -166,24 +260,25 @@ def _tick(lanes: Lanes, config: Config, env) -> Lanes:
 
 def _ended(lanes: Lanes, config: Config, env):
     """The lanes whose trial has ended (terminal or at the time limit)."""
-    return _busy(lanes, config) & _over(lanes, env)
+    return _busy(lanes, config) & _over(lanes, env) & ~lanes.pending
 
 
-def _flush(lanes: Lanes, record: Record, queue, next_slot, config: Config, env):
+def _flush(lanes: Lanes, record: Record, queue, next_slot, config: Config):
     """Lanes whose learner has finished write its history and final state to the
-    record and take the next learners of the queue (or fall idle)."""
+    record and take the next learners of the queue, their first trial pending (or
+    fall idle)."""
     q = record.done.shape[0]
     finished = _waiting(lanes, config)
-    col = jnp.where(finished, lanes.slot, q)                  # q: dropped
+    lane = _first(finished, finished.shape[0])
+    ok = lane < finished.shape[0]
+    slot = jnp.take(lanes.slot, lane, mode="clip")
     h = lanes.history
+    put = lambda x, y: _set_columns(x, slot, _take(y, lane), ok)  # noqa: E731
     record = record._replace(
-        payoff=record.payoff.at[:, col].set(h.payoff, mode="drop"),
-        success=record.success.at[:, col].set(h.success, mode="drop"),
-        steps=record.steps.at[:, col].set(h.steps, mode="drop"),
-        winners=record.winners.at[..., col].set(h.winners, mode="drop"),
-        state=jax.tree.map(lambda out, x: out.at[..., col].set(x, mode="drop"), record.state,
-                           lanes.learner),
-        done=record.done.at[col].set(True, mode="drop"))
+        payoff=put(record.payoff, h.payoff), success=put(record.success, h.success),
+        steps=put(record.steps, h.steps), winners=put(record.winners, h.winners),
+        state=jax.tree.map(put, record.state, lanes.learner),
+        done=put(record.done, jnp.ones_like(finished)))
     free = finished | ((lanes.slot < 0) & (next_slot < q))
     new_slot = next_slot + jnp.cumsum(free.astype(jnp.int32)) - 1
     takes = free & (new_slot < q)
@@ -192,8 +287,9 @@ def _flush(lanes: Lanes, record: Record, queue, next_slot, config: Config, env):
     loaded = lanes._replace(key=_take(key, new_slot), params=_take(params, new_slot),
                             learner=_take(learner, new_slot), t=jnp.full_like(lanes.t, t0))
     lanes = _where(takes, loaded, lanes)._replace(
-        slot=jnp.where(takes, new_slot, jnp.where(finished, -1, lanes.slot)))
-    return _begin(lanes, takes, config, env), record, next_slot
+        slot=jnp.where(takes, new_slot, jnp.where(finished, -1, lanes.slot)),
+        pending=takes | (lanes.pending & ~finished))
+    return lanes, record, next_slot
 
 
 def empty_lanes(num_lanes: int, queue, trials: int, config: Config, env) -> Lanes:
@@ -207,9 +303,10 @@ def empty_lanes(num_lanes: int, queue, trials: int, config: Config, env) -> Lane
                       winners=jnp.zeros((config.trials_per_block, config.num_rules, num_lanes),
                                         jnp.int32))
     lanes = Lanes(learner=_take(learner, zero), ctx=None, carry=None, key=_take(key, zero),
-                  params=_take(params, zero), params_t=_take(params, zero),
+                  params=_take(params, zero), explore=_explore(_take(params, zero)),
                   k_ga=_take(key, zero), t=jnp.full((num_lanes,), t0, jnp.int32),
-                  slot=jnp.full((num_lanes,), -1, jnp.int32), history=history)
+                  slot=jnp.full((num_lanes,), -1, jnp.int32),
+                  pending=jnp.zeros((num_lanes,), bool), history=history)
     rand = draw_trial(keys.trial_key(lanes.key, lanes.t), config, env)
     start = trial_start(rand, lanes.t, lanes.params, config, env)
     ctx, carry = begin(rand, lanes.learner, start, lanes.params, config, env)
@@ -222,20 +319,24 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
     idle; returns (lanes, record, next_slot).
 
     The inner loop only steps (the same step as the lockstep trainer's); it stops once
-    an eighth of the busy lanes have ended their trial (or all of them have). The outer
-    loop then ends those trials and begins the next ones together (the work of a
-    trial's end and start is the same for one lane or all, so it is shared; a lane
-    waits a few ticks between its trials), and every eighth learner that has finished
-    its protocol, flushes and refills."""
+    an eighth of the busy lanes have ended their trial or wait to begin one (or all of
+    them). The outer loop then ends those trials, flushes and refills once an eighth of
+    the lanes hold a learner that has finished its protocol, and begins the pending
+    trials, an eighth of the lanes at a time (a lane waits a few ticks between its
+    trials). No scatter or sort anywhere, so that XLA:CPU compiles the whole loop
+    into one kernel where small loops are on (:mod:`fqjax.xla_options`)."""
     q, n = record.done.shape[0], lanes.slot.shape[0]
     wait = max(1, n // 8)
+
+    def todo(ln):
+        return jnp.sum(_ended(ln, config, env).astype(jnp.int32)) + jnp.sum(
+            ln.pending.astype(jnp.int32))
 
     def inner(budget, lanes):
         def cond(c):
             k, ln = c
             busy = jnp.sum(_busy(ln, config).astype(jnp.int32))
-            ended = jnp.sum(_ended(ln, config, env).astype(jnp.int32))
-            return (k < budget) & (busy > 0) & (ended < jnp.minimum(wait, busy))
+            return (k < budget) & (busy > 0) & (todo(ln) < jnp.minimum(wait, busy))
         return jax.lax.while_loop(cond, lambda c: (c[0] + 1, _tick(c[1], config, env)),
                                   (jnp.int32(0), lanes))
 
@@ -245,25 +346,20 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
 
     def outer_body(loop):
         k, lanes, record, nxt = loop
-        ended = _ended(lanes, config, env)
-        lanes = jax.lax.cond(jnp.any(ended), lambda: _end_trials(lanes, ended, first, config,
-                                                                 env), lambda: lanes)
+        moving = _ended(lanes, config, env) | lanes.pending
+        lanes = jax.lax.cond(jnp.any(moving), lambda: _advance(lanes, moving, first, wait,
+                                                               config, env), lambda: lanes)
         flush = (jnp.sum(_waiting(lanes, config).astype(jnp.int32)) >= wait) | ~jnp.any(
-            _busy(lanes, config)) | jnp.any(
-            (lanes.slot < 0) & (nxt < q))
+            _busy(lanes, config)) | jnp.any((lanes.slot < 0) & (nxt < q))
         lanes, record, nxt = jax.lax.cond(
-            flush, lambda: _flush(lanes, record, queue, nxt, config, env),
+            flush, lambda: _flush(lanes, record, queue, nxt, config),
             lambda: (lanes, record, nxt))
         used, lanes = inner(ticks - k, lanes)
         record = record._replace(ticks=record.ticks + used)
         return k + jnp.maximum(used, 1), lanes, record, nxt
 
-    k, lanes, record, next_slot = jax.lax.while_loop(
+    _, lanes, record, next_slot = jax.lax.while_loop(
         outer_cond, outer_body, (jnp.int32(0), lanes, record, next_slot))
-    ended = _ended(lanes, config, env)
-    lanes = jax.lax.cond(jnp.any(ended), lambda: _end_trials(lanes, ended, first, config, env),
-                         lambda: lanes)
-    lanes, record, next_slot = _flush(lanes, record, queue, next_slot, config, env)
     return lanes, record, next_slot
 
 
