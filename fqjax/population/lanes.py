@@ -263,14 +263,14 @@ def _ended(lanes: Lanes, config: Config, env):
     return _busy(lanes, config) & _over(lanes, env) & ~lanes.pending
 
 
-def _flush(lanes: Lanes, record: Record, queue, next_slot, config: Config):
-    """Lanes whose learner has finished write its history and final state to the
-    record and take the next learners of the queue, their first trial pending (or
-    fall idle)."""
-    q = record.done.shape[0]
-    finished = _waiting(lanes, config)
-    lane = _first(finished, finished.shape[0])
-    ok = lane < finished.shape[0]
+def _flush(lanes: Lanes, record: Record, queue, next_slot, width: int, config: Config):
+    """Up to ``width`` lanes whose learner has finished (the first of them) write its
+    history and final state to the record and take the next learners of the queue,
+    their first trial pending (or fall idle); so do idle lanes while the queue lasts."""
+    q, n = record.done.shape[0], lanes.t.shape[0]
+    lane = _first(_waiting(lanes, config), width)
+    ok = lane < n
+    finished = jnp.any(lane[:, None] == jnp.arange(n, dtype=jnp.int32)[None, :], axis=0)
     slot = jnp.take(lanes.slot, lane, mode="clip")
     h = lanes.history
     put = lambda x, y: _set_columns(x, slot, _take(y, lane), ok)  # noqa: E731
@@ -319,24 +319,22 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
     idle; returns (lanes, record, next_slot).
 
     The inner loop only steps (the same step as the lockstep trainer's); it stops once
-    an eighth of the busy lanes have ended their trial or wait to begin one (or all of
-    them). The outer loop then ends those trials, flushes and refills once an eighth of
-    the lanes hold a learner that has finished its protocol, and begins the pending
-    trials, an eighth of the lanes at a time (a lane waits a few ticks between its
-    trials). No scatter or sort anywhere, so that XLA:CPU compiles the whole loop
-    into one kernel where small loops are on (:mod:`fqjax.xla_options`)."""
+    an eighth of the busy lanes have ended their trial (or all of them). The outer loop
+    then ends those trials and begins the next ones, an eighth of the lanes at a time,
+    flushes and refills once an eighth of the lanes hold a learner that has finished
+    its protocol (or no lane has trials left), and begins the refills' first trials (a
+    lane waits a few ticks between its trials). No scatter or sort anywhere, so that
+    XLA:CPU compiles the whole loop into one kernel where small loops are on
+    (:mod:`fqjax.xla_options`)."""
     q, n = record.done.shape[0], lanes.slot.shape[0]
     wait = max(1, n // 8)
-
-    def todo(ln):
-        return jnp.sum(_ended(ln, config, env).astype(jnp.int32)) + jnp.sum(
-            ln.pending.astype(jnp.int32))
 
     def inner(budget, lanes):
         def cond(c):
             k, ln = c
             busy = jnp.sum(_busy(ln, config).astype(jnp.int32))
-            return (k < budget) & (busy > 0) & (todo(ln) < jnp.minimum(wait, busy))
+            ended = jnp.sum(_ended(ln, config, env).astype(jnp.int32))
+            return (k < budget) & (busy > 0) & (ended < jnp.minimum(wait, busy))
         return jax.lax.while_loop(cond, lambda c: (c[0] + 1, _tick(c[1], config, env)),
                                   (jnp.int32(0), lanes))
 
@@ -344,16 +342,35 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
         k, lanes, _, nxt = loop
         return (k < ticks) & (jnp.any(lanes.slot >= 0) | (nxt < q))
 
+    def moving(ln):
+        return _ended(ln, config, env) | ln.pending
+
+    def flushing(ln, nxt):
+        """A lane's learner has finished and the queue has a next one for it (or
+        enough have finished to write out, or no lane has trials left), or a lane is
+        idle while the queue has learners."""
+        waiting = _waiting(ln, config)
+        return (jnp.any(waiting) & ((nxt < q) | ~jnp.any(_busy(ln, config)) | (
+            jnp.sum(waiting.astype(jnp.int32)) >= wait))) | jnp.any((ln.slot < 0) & (nxt < q))
+
+    def move(loop):
+        """Every lane whose trial has ended or is pending moves on (:func:`_advance`,
+        ``wait`` lanes at a time), and the finished ones flush and refill, until none
+        is left, before any lane steps again: trials that end in the same tick
+        (chase-ball's, Acrobot's at the time limit) and a refill's first trials then
+        begin together."""
+        lanes, record, nxt = loop
+        lanes = jax.lax.cond(jnp.any(moving(lanes)),
+                             lambda: _advance(lanes, moving(lanes), first, wait, config, env),
+                             lambda: lanes)
+        return jax.lax.cond(flushing(lanes, nxt),
+                            lambda: _flush(lanes, record, queue, nxt, wait, config),
+                            lambda: (lanes, record, nxt))
+
     def outer_body(loop):
         k, lanes, record, nxt = loop
-        moving = _ended(lanes, config, env) | lanes.pending
-        lanes = jax.lax.cond(jnp.any(moving), lambda: _advance(lanes, moving, first, wait,
-                                                               config, env), lambda: lanes)
-        flush = (jnp.sum(_waiting(lanes, config).astype(jnp.int32)) >= wait) | ~jnp.any(
-            _busy(lanes, config)) | jnp.any((lanes.slot < 0) & (nxt < q))
-        lanes, record, nxt = jax.lax.cond(
-            flush, lambda: _flush(lanes, record, queue, nxt, config),
-            lambda: (lanes, record, nxt))
+        lanes, record, nxt = jax.lax.while_loop(
+            lambda c: jnp.any(moving(c[0])) | flushing(c[0], c[2]), move, (lanes, record, nxt))
         used, lanes = inner(ticks - k, lanes)
         record = record._replace(ticks=record.ticks + used)
         return k + jnp.maximum(used, 1), lanes, record, nxt
