@@ -164,3 +164,27 @@ def test_cli_trains_with_lanes(tmp_path):
         main(args + ["--out", str(tmp_path / stepping), "--stepping", stepping])
     a, b = (fqjax.load_result(tmp_path / s / "result.npz") for s in ("lockstep", "lanes"))
     _same_trials(a, b, "fqjax train")
+
+
+def test_lanes_do_not_idle_between_trials_or_learners():
+    """256 fresh Acrobot learners on 32 lanes, one 10-trial block (most trials run to the
+    500-step limit, some end early): the ticks a device runs stay within 3% of the bound
+    set by the learners' steps (their total over the lanes; 39,358 here). Counts ticks,
+    not seconds, so it is exact. Catches: ended lanes advanced an eighth per inner round
+    (58a635d: 1.19x the bound), a finished learner's lane refilled only once an eighth of
+    the lanes have finished or the segment ends (6cf82fb: 1.044x); now 1.021x."""
+    require("gymnax")
+    from fqjax.app.bench import broadcast_params
+    from fqjax.population.queue import QueueRun
+    env = fqjax.make_env("Acrobot-v1")
+    config = fqjax.default_config(env, selection="optimistic").replace(blocks=1)
+    n = 256
+    run = QueueRun(jax.random.PRNGKey(0), config,
+                   broadcast_params(fqjax.default_params(config, env), n, env),
+                   np.arange(n, dtype=np.int32), env, jax.devices()[:1], lanes_per_device=32)
+    record = run.run()
+    out, _ = run.results(record)
+    steps = np.asarray(out.steps)
+    bound = max(steps.sum() / run.lanes, steps.sum(axis=1).max())
+    ticks = int(np.sum(jax.device_get(record.ticks)))
+    assert ticks <= 1.03 * bound, (ticks, bound)
