@@ -273,20 +273,23 @@ def _flush(lanes: Lanes, record: Record, queue, next_slot, width: int, config: C
     finished = jnp.any(lane[:, None] == jnp.arange(n, dtype=jnp.int32)[None, :], axis=0)
     slot = jnp.take(lanes.slot, lane, mode="clip")
     h = lanes.history
-    put = lambda x, y: _set_columns(x, slot, _take(y, lane), ok)  # noqa: E731
-    record = record._replace(
-        payoff=put(record.payoff, h.payoff), success=put(record.success, h.success),
-        steps=put(record.steps, h.steps), winners=put(record.winners, h.winners),
-        state=jax.tree.map(put, record.state, lanes.learner),
-        done=put(record.done, jnp.ones_like(finished)))
+    payoff, success, steps, winners, state, done = _set_columns(
+        (record.payoff, record.success, record.steps, record.winners, record.state, record.done),
+        slot, _take((h.payoff, h.success, h.steps, h.winners, lanes.learner,
+                     jnp.ones_like(finished)), lane), ok)
+    record = record._replace(payoff=payoff, success=success, steps=steps, winners=winners,
+                             state=state, done=done)
     free = finished | ((lanes.slot < 0) & (next_slot < q))
     new_slot = next_slot + jnp.cumsum(free.astype(jnp.int32)) - 1
     takes = free & (new_slot < q)
     next_slot = jnp.minimum(next_slot + jnp.sum(free.astype(jnp.int32)), q)
     key, params, learner, t0 = queue
-    loaded = lanes._replace(key=_take(key, new_slot), params=_take(params, new_slot),
-                            learner=_take(learner, new_slot), t=jnp.full_like(lanes.t, t0))
-    lanes = _where(takes, loaded, lanes)._replace(
+    # only what a refill changes (ctx and carry are begun from it: the lane is pending)
+    key, params, learner, t = _where(takes, (_take(key, new_slot), _take(params, new_slot),
+                                             _take(learner, new_slot), jnp.full_like(lanes.t, t0)),
+                                     (lanes.key, lanes.params, lanes.learner, lanes.t))
+    lanes = lanes._replace(
+        key=key, params=params, learner=learner, t=t,
         slot=jnp.where(takes, new_slot, jnp.where(finished, -1, lanes.slot)),
         pending=takes | (lanes.pending & ~finished))
     return lanes, record, next_slot
