@@ -323,10 +323,11 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
 
     The inner loop only steps (the same step as the lockstep trainer's); it stops once
     an eighth of the busy lanes have ended their trial (or all of them). The outer loop
-    then ends those trials and begins the next ones, an eighth of the lanes at a time,
-    flushes and refills once an eighth of the lanes hold a learner that has finished
-    its protocol (or no lane has trials left), and begins the refills' first trials (a
-    lane waits a few ticks between its trials). No scatter or sort anywhere, so that
+    then ends those trials and begins the next ones, an eighth of the lanes at a time;
+    lanes whose learner has finished its protocol write it out and take the next
+    learners of the queue, whose first trials then begin, until no lane has a trial to
+    end or begin and none a learner to write out (a lane waits a few ticks between its
+    trials). No scatter or sort anywhere, so that
     XLA:CPU compiles the whole loop into one kernel where small loops are on
     (:mod:`fqjax.xla_options`)."""
     q, n = record.done.shape[0], lanes.slot.shape[0]
@@ -356,24 +357,34 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
         return (jnp.any(waiting) & ((nxt < q) | ~jnp.any(_busy(ln, config)) | (
             jnp.sum(waiting.astype(jnp.int32)) >= wait))) | jnp.any((ln.slot < 0) & (nxt < q))
 
-    def move(loop):
+    def advance_all(lanes):
         """Every lane whose trial has ended or is pending moves on (:func:`_advance`,
-        ``wait`` lanes at a time), and the finished ones flush and refill, until none
-        is left, before any lane steps again: trials that end in the same tick
-        (chase-ball's, Acrobot's at the time limit) and a refill's first trials then
-        begin together."""
-        lanes, record, nxt = loop
-        lanes = jax.lax.cond(jnp.any(moving(lanes)),
-                             lambda: _advance(lanes, moving(lanes), first, wait, config, env),
-                             lambda: lanes)
-        return jax.lax.cond(flushing(lanes, nxt),
-                            lambda: _flush(lanes, record, queue, nxt, wait, config),
-                            lambda: (lanes, record, nxt))
+        ``wait`` lanes at a time) before any lane steps again: trials that end in the
+        same tick (chase-ball's, Acrobot's at the time limit) begin together. (A loop,
+        not a ``cond`` with a do-nothing branch: XLA gave such a ``cond`` copies of
+        the lanes' tables, in both branches.)"""
+        return jax.lax.while_loop(
+            lambda ln: jnp.any(moving(ln)),
+            lambda ln: _advance(ln, moving(ln), first, wait, config, env), lanes)
+
+    def flush_all(loop):
+        """Finished learners write out and their lanes refill until none is left to."""
+        return jax.lax.while_loop(
+            lambda c: flushing(c[0], c[2]),
+            lambda c: _flush(c[0], c[1], queue, c[2], wait, config), loop)
+
+    def move(loop):
+        """Trials end and begin, and finished learners write out, until no lane has a
+        trial to end or begin (a refill's first) and none a learner to write out
+        (each of :func:`_advance` and :func:`_flush` once in the program: each copy
+        cost seconds of compiling)."""
+        return jax.lax.while_loop(
+            lambda c: jnp.any(moving(c[0])) | flushing(c[0], c[2]),
+            lambda c: flush_all((advance_all(c[0]),) + tuple(c[1:])), loop)
 
     def outer_body(loop):
         k, lanes, record, nxt = loop
-        lanes, record, nxt = jax.lax.while_loop(
-            lambda c: jnp.any(moving(c[0])) | flushing(c[0], c[2]), move, (lanes, record, nxt))
+        lanes, record, nxt = move((lanes, record, nxt))
         used, lanes = inner(ticks - k, lanes)
         record = record._replace(ticks=record.ticks + used)
         return k + jnp.maximum(used, 1), lanes, record, nxt
