@@ -316,6 +316,31 @@ def empty_lanes(num_lanes: int, queue, trials: int, config: Config, env) -> Lane
     return lanes._replace(ctx=ctx, carry=carry)
 
 
+def _moving(lanes: Lanes, config: Config, env):
+    """bool[L]: the lane's trial has ended, or (a refill's first) has not begun."""
+    return _ended(lanes, config, env) | lanes.pending
+
+
+def _flushing(lanes: Lanes, nxt, q: int, wait: int, config: Config):
+    """A lane's learner has finished and the queue has a next one for it (or enough
+    have finished to write out, or no lane has trials left), or a lane is idle while
+    the queue (of ``q``, ``nxt`` the next) has learners."""
+    waiting = _waiting(lanes, config)
+    return (jnp.any(waiting) & ((nxt < q) | ~jnp.any(_busy(lanes, config)) | (
+        jnp.sum(waiting.astype(jnp.int32)) >= wait))) | jnp.any((lanes.slot < 0) & (nxt < q))
+
+
+def _advance_all(lanes: Lanes, first: int, width: int, config: Config, env) -> Lanes:
+    """Every lane whose trial has ended or is pending moves on (:func:`_advance`,
+    ``width`` lanes at a time) before any lane steps again: trials that end in the same
+    tick (chase-ball's, Acrobot's at the time limit) begin together. (A loop, not a
+    ``cond`` with a do-nothing branch: XLA gave such a ``cond`` copies of the lanes'
+    tables, in both branches.)"""
+    return jax.lax.while_loop(
+        lambda ln: jnp.any(_moving(ln, config, env)),
+        lambda ln: _advance(ln, _moving(ln, config, env), first, width, config, env), lanes)
+
+
 def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: int,
                 config: Config, env):
     """Up to ``ticks`` ticks of one device, or until its queue is empty and its lanes
@@ -346,31 +371,10 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
         k, lanes, _, nxt = loop
         return (k < ticks) & (jnp.any(lanes.slot >= 0) | (nxt < q))
 
-    def moving(ln):
-        return _ended(ln, config, env) | ln.pending
-
-    def flushing(ln, nxt):
-        """A lane's learner has finished and the queue has a next one for it (or
-        enough have finished to write out, or no lane has trials left), or a lane is
-        idle while the queue has learners."""
-        waiting = _waiting(ln, config)
-        return (jnp.any(waiting) & ((nxt < q) | ~jnp.any(_busy(ln, config)) | (
-            jnp.sum(waiting.astype(jnp.int32)) >= wait))) | jnp.any((ln.slot < 0) & (nxt < q))
-
-    def advance_all(lanes):
-        """Every lane whose trial has ended or is pending moves on (:func:`_advance`,
-        ``wait`` lanes at a time) before any lane steps again: trials that end in the
-        same tick (chase-ball's, Acrobot's at the time limit) begin together. (A loop,
-        not a ``cond`` with a do-nothing branch: XLA gave such a ``cond`` copies of
-        the lanes' tables, in both branches.)"""
-        return jax.lax.while_loop(
-            lambda ln: jnp.any(moving(ln)),
-            lambda ln: _advance(ln, moving(ln), first, wait, config, env), lanes)
-
     def flush_all(loop):
         """Finished learners write out and their lanes refill until none is left to."""
         return jax.lax.while_loop(
-            lambda c: flushing(c[0], c[2]),
+            lambda c: _flushing(c[0], c[2], q, wait, config),
             lambda c: _flush(c[0], c[1], queue, c[2], wait, config), loop)
 
     def move(loop):
@@ -379,8 +383,9 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
         (each of :func:`_advance` and :func:`_flush` once in the program: each copy
         cost seconds of compiling)."""
         return jax.lax.while_loop(
-            lambda c: jnp.any(moving(c[0])) | flushing(c[0], c[2]),
-            lambda c: flush_all((advance_all(c[0]),) + tuple(c[1:])), loop)
+            lambda c: jnp.any(_moving(c[0], config, env)) | _flushing(c[0], c[2], q, wait, config),
+            lambda c: flush_all((_advance_all(c[0], first, wait, config, env),) + tuple(c[1:])),
+            loop)
 
     def outer_body(loop):
         k, lanes, record, nxt = loop
