@@ -62,7 +62,7 @@ class Lanes(NamedTuple):
     """The lanes of one device, every leaf with the lane axis last."""
 
     learner: LearnerState   # the lane's learner between trials (winners i32)
-    ctx: Context            # what its current trial fixed at its start
+    ctx: Context            # what its current trial fixed at its start (:func:`_kept`)
     carry: Carry            # where its current trial is
     key: Any                # u32[2, L] the learner's key
     params: Any             # Params [L] the learner's params
@@ -160,7 +160,16 @@ def _begin(lanes: Lanes, some, config: Config, env):
     rand, k_ga, explore = _buffered(some, draw)
     start = trial_start(rand, lanes.t, lanes.params, config, env)
     ctx, carry = begin(rand, lanes.learner, start, _params_t(lanes.params, explore), config, env)
-    return ctx, carry, explore, k_ga
+    return _kept(ctx), carry, explore, k_ga
+
+
+def _kept(ctx: Context) -> Context:
+    """What a lane keeps of its trial's context: its steps and its end read only the
+    step-noise key of the trial's random numbers (the GA uniforms, the reset's and
+    the start's keys were spent at its start), so the lanes neither write nor hold
+    the rest."""
+    return ctx._replace(rand=ctx.rand._replace(u_ga=None, reset_noise=None, k_reset=None,
+                                               k_start=None))
 
 
 def _first(mask, width: int):
@@ -313,7 +322,7 @@ def empty_lanes(num_lanes: int, queue, trials: int, config: Config, env) -> Lane
     rand = draw_trial(keys.trial_key(lanes.key, lanes.t), config, env)
     start = trial_start(rand, lanes.t, lanes.params, config, env)
     ctx, carry = begin(rand, lanes.learner, start, lanes.params, config, env)
-    return lanes._replace(ctx=ctx, carry=carry)
+    return lanes._replace(ctx=_kept(ctx), carry=carry)
 
 
 def _moving(lanes: Lanes, config: Config, env):
