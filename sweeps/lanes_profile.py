@@ -14,8 +14,11 @@ On one device, for the task's optimistic defaults (fresh learners, one block):
   ``population.queue.QueueRun``: its microseconds per tick, and what is left after
   ``ticks x tick`` per trial run (trials' ends and starts, flushes, loop control).
 
-Every figure is the best of 5 compiled runs, in microseconds. Name the CPU beside
-them, and compare only within one run of this script (or alternating processes):
+The tick and the advance are the best of 5 compiled runs, the device loop the
+better of the 2 runs after its first (which compiles); microseconds. The partition
+centres enter every program as arguments, as in the device loop (as constants XLA
+rewrites their divisions). Name the CPU beside the figures, and compare only within
+one run of this script (or alternating processes):
 
     python sweeps/lanes_profile.py --task CartPole-v1 --lanes 16 64
 """
@@ -68,30 +71,33 @@ def profile(task: str, num_lanes: int, learners: int, reps: int, device):
     lanes = jax.jit(lambda: L.empty_lanes(run.lanes, queue, config.num_trials, config, env))()
     lanes = lanes._replace(slot=jnp.arange(run.lanes, dtype=jnp.int32))
     width = max(1, run.lanes // 8)
+    centers = L.centers_argument(config)
+    given = lambda c: L._CentersGiven(config, c)  # noqa: E731
+    few = max(1, reps // 10)
 
     def make_ticks():      # a new function each time: jit caches traces per function
-        def ticks(ln):
-            return jax.lax.fori_loop(0, reps, lambda i, x: L._tick(_live(x), config, env), ln)
+        def ticks(ln, c):
+            return jax.lax.fori_loop(0, reps, lambda i, x: L._tick(_live(x), given(c), env), ln)
         return ticks
 
-    def advances(ln):
+    def advances(ln, c):
         todo = jnp.ones((run.lanes,), bool)
 
         def body(i, x):
             x = x._replace(t=jnp.zeros_like(x.t), pending=jnp.zeros_like(x.pending),
                            carry=x.carry._replace(done=jnp.ones_like(x.carry.done)))
-            return L._advance(x, todo, 0, width, config, env)
-        return jax.lax.fori_loop(0, reps // 10, body, ln)
+            return L._advance(x, todo, 0, width, given(c), env)
+        return jax.lax.fori_loop(0, few, body, ln)
 
-    tick, _ = _best(make_ticks(), lanes)
+    tick, _ = _best(make_ticks(), lanes, centers)
     learn = trial_module.learn
     trial_module.learn = lambda tables, *args, **kwargs: tables
     try:
-        tick_bare, _ = _best(make_ticks(), lanes)
+        tick_bare, _ = _best(make_ticks(), lanes, centers)
     finally:
         trial_module.learn = learn
-    advance, _ = _best(advances, lanes)
-    tick, tick_bare, advance = tick / reps * 1e6, tick_bare / reps * 1e6, advance / (reps // 10) * 1e6
+    advance, _ = _best(advances, lanes, centers)
+    tick, tick_bare, advance = tick / reps * 1e6, tick_bare / reps * 1e6, advance / few * 1e6
 
     times = []
     for _ in range(3):

@@ -7,10 +7,11 @@ trial has ended (terminal, or at the time limit) keeps the trial's payoff, succe
 steps (and in the last block its FCS) in its own history and begins its next trial
 within a few ticks (:func:`~fqjax.learner.trial.end` then
 :func:`~fqjax.learner.trial.begin`, with the trial's own random numbers, start and
-exploration rate). A lane whose learner has finished its whole protocol waits; once
-enough lanes wait (or the tick budget is spent) the device writes their learners'
-histories and final states out to the queue-sized record and gives those lanes the
-next learners of the queue, whose first trial is then *pending*. So no learner
+exploration rate). A lane whose learner has finished its whole protocol writes its
+history and final state out to the queue-sized record and takes the next learner of
+the queue, whose first trial is then *pending* (once the queue is empty, finished
+lanes write out an eighth of the lanes at a time, or when no lane has trials left).
+So no learner
 waits for another's trial, block or chunk; the device runs until its queue is empty
 and its last lane done.
 
@@ -359,9 +360,10 @@ def run_segment(lanes: Lanes, record: Record, queue, next_slot, ticks, first: in
     an eighth of the busy lanes have ended their trial (or all of them). The outer loop
     then ends those trials and begins the next ones, an eighth of the lanes at a time;
     lanes whose learner has finished its protocol write it out and take the next
-    learners of the queue, whose first trials then begin, until no lane has a trial to
-    end or begin and none a learner to write out (a lane waits a few ticks between its
-    trials). No scatter or sort anywhere, so that
+    learners of the queue, whose first trials then begin (once the queue is empty,
+    they write out when an eighth of the lanes wait, or no lane has trials left), until
+    no lane has a trial to end or begin and none a learner to write out (a lane waits a
+    few ticks between its trials). No scatter or sort anywhere, so that
     XLA:CPU compiles the whole loop into one kernel where small loops are on
     (:mod:`fqjax.xla_options`)."""
     q, n = record.done.shape[0], lanes.slot.shape[0]
