@@ -40,7 +40,8 @@ def measure(task: str, learners: int, lanes: int, devices):
     ticks = int(np.sum(jax.device_get(record.ticks))) / len(devices)
     sec = times[-1]
     return {"task": task, "learners": learners, "lanes": run.lanes, "first_s": times[0],
-            "s": sec, "ticks_per_device": ticks, "us_per_tick": sec / ticks * 1e6,
+            "s": sec, "best_s": min(times[1:]), "trials": int(np.count_nonzero(out.steps)),
+            "ticks_per_device": ticks, "us_per_tick": sec / ticks * 1e6,
             "live_fraction": live / (ticks * len(devices) * run.lanes),
             "live_steps_per_s": live / sec}
 

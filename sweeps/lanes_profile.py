@@ -11,7 +11,7 @@ On one device, for the task's optimistic defaults (fresh learners, one block):
 - *advance*: an eighth of the lanes end their trial and begin the next
   (``lanes._advance``), in isolation;
 - *device loop*: a whole block of ``--learners`` learners through
-  ``population.queue.QueueRun``: its microseconds per tick, and what is left after
+  ``population.queue.QueueRun`` (``lanes_block.measure``): its microseconds per tick, and what is left after
   ``ticks x tick`` per trial run (trials' ends and starts, flushes, loop control).
 
 The tick and the advance are the best of 5 compiled runs, the device loop the
@@ -38,6 +38,7 @@ from fqjax.population import lanes as L
 from fqjax.population.layout import to_last
 from fqjax.population.queue import QueueRun
 from fqjax.xla_options import compiler_options, small_loops_active
+from lanes_block import measure  # a script in sweeps/
 
 
 def _best(fn, *args, runs: int = 5):
@@ -99,22 +100,12 @@ def profile(task: str, num_lanes: int, learners: int, reps: int, device):
     advance, _ = _best(advances, lanes, centers)
     tick, tick_bare, advance = tick / reps * 1e6, tick_bare / reps * 1e6, advance / few * 1e6
 
-    times = []
-    for _ in range(3):
-        run = QueueRun(jax.random.PRNGKey(0), config, params, ids, env, [device],
-                       lanes_per_device=num_lanes)
-        start = time.perf_counter()
-        record = jax.block_until_ready(run.run())
-        times.append(time.perf_counter() - start)
-    out, _ = run.results(record)
-    steps = np.asarray(out.steps)
-    n_ticks = int(np.sum(jax.device_get(record.ticks)))
-    trials = int(np.count_nonzero(steps))
-    loop = min(times[1:]) * 1e6
+    r = measure(task, learners, num_lanes, [device])   # the block, as lanes_block.py runs it
+    loop, n_ticks, trials = r["best_s"] * 1e6, r["ticks_per_device"], r["trials"]
     print(f"{task} lanes={run.lanes} rules={config.num_rules}: tick {tick:.1f} us, "
           f"tick without learning {tick_bare:.1f} us, advance of {width} lanes "
           f"{advance:.1f} us; device loop {learners} learners: {loop / n_ticks:.1f} us/tick "
-          f"({n_ticks} ticks, {trials} trials, live {steps.sum() / (n_ticks * run.lanes):.3f}), "
+          f"({n_ticks:.0f} ticks, {trials} trials, live {r['live_fraction']:.3f}), "
           f"beyond ticks x tick: {(loop - n_ticks * tick) / trials:.1f} us per trial",
           flush=True)
 
