@@ -15,7 +15,8 @@ from __future__ import annotations
 import dataclasses
 
 from fqjax.config import Config, Params
-from fqjax.env.derived import DERIVED, derived_best, derived_numbers, derived_sets
+from fqjax.env.derived import (DERIVED, derived_best, derived_numbers, derived_quantiles,
+                                derived_sets)
 from fqjax.env.partitions import default_centers
 from fqjax.env.registry import resolve
 
@@ -33,7 +34,10 @@ def default_config(env=None, sets_per_input=None, **overrides) -> Config:
     where it recommends them (``env.default_centers``, chase-ball's); else, for
     ``selection="optimistic"``, the count derived from the inputs, the commands and
     the trial budget (``fqjax.env.derived.derived_sets``: CartPole 3 per input,
-    MountainCar 6, Acrobot 2), and 3 for the other modes. For ``optimistic`` the best
+    MountainCar 6, Acrobot 2), and 3 for the other modes; ``optimistic`` bounds an
+    unbounded input by the probe's 25-75% quantiles where random play fails fast
+    (``fqjax.env.derived.derived_quantiles``: CartPole's velocities), else by
+    2.5-97.5% as the other modes do. For ``optimistic`` the best
     FCS of the last block is picked by re-test where trials start at random
     (``fqjax.env.derived.derived_best``; chase-ball's paper schedule keeps the payoff
     pick). ``overrides`` set any Config field (``centers=...`` replaces the
@@ -47,7 +51,9 @@ def default_config(env=None, sets_per_input=None, **overrides) -> Config:
     if "centers" not in overrides:
         if sets_per_input is None:
             sets_per_input = _default_sets(env, overrides, optimistic)
-        kw["centers"] = default_centers(env, sets_per_input)
+        # optimistic: an unbounded input's range by the derived quantiles
+        kw["centers"] = (default_centers(env, sets_per_input, quantiles=derived_quantiles(env))
+                         if optimistic else default_centers(env, sets_per_input))
     elif sets_per_input is not None:
         raise ValueError("give centers or sets_per_input, not both")
     kw.update(overrides)

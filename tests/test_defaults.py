@@ -10,7 +10,7 @@ import pytest
 
 import fqjax
 from fqjax.env import derived
-from fqjax.env.partitions import PROBE_EPISODES, probe_episodes
+from fqjax.env.partitions import PROBE_EPISODES, probe_episodes, probe_observations
 from test_user_env import Reach
 from _optional import require
 
@@ -173,6 +173,65 @@ def test_explicit_choices_win():
     assert opt == {**base, "alpha": 0.5}
     eg = fqjax.default_params(fqjax.default_config(mine, selection="egreedy"), mine)
     assert float(eg.epsilon) == pytest.approx(0.3)
+
+
+def _median_episode(env):
+    """The probe's median episode length, counted step by step (an episode that
+    reaches the time limit: T)."""
+    _, _, _, terminal, _ = probe_episodes(env, PROBE_EPISODES, 0)
+    lengths = []
+    for row in terminal:
+        hits = [t for t, done in enumerate(row) if done]
+        lengths.append(hits[0] + 1 if hits else len(row))
+    return float(np.median(lengths)), terminal.shape[1]
+
+
+def test_an_unbounded_input_spans_the_middle_half_where_random_play_fails_fast():
+    """CartPole: random play's median episode ends after 20 of 500 steps (under
+    T / 4 = 125), so optimistic spans its two velocities (no declared bound) over the
+    probe's 25-75% quantiles, evenly; the position and the angle keep their declared
+    ranges, and the other modes keep the 2.5-97.5% rule. docs/defaults_study: 86-88%
+    -> 98-99% of learners from all 10 starts on development seeds.
+
+    Catches: the middle half not used where random play fails fast, or used on the
+    declared inputs (x at +-2.4 instead of +-4.8: 29%)."""
+    require("gymnax")
+    env = fqjax.make_env("CartPole-v1")
+    med, T = _median_episode(env)
+    assert med < T / 4 and derived.fails_fast(env)
+    obs = probe_observations(env)
+    config = fqjax.default_config(env, selection="optimistic")
+    for i in (1, 3):                                 # cart and pole velocity
+        lo, hi = np.quantile(obs[:, i], (0.25, 0.75))
+        want = np.float32([lo, (lo + hi) / 2, hi])
+        np.testing.assert_allclose(config.centers[i], want, rtol=0, atol=1e-6)
+    bounds = env.obs_bounds(env.params)
+    for i in (0, 2):
+        assert config.centers[i] == pytest.approx((bounds[i][0], 0.0, bounds[i][1]))
+    wide = fqjax.default_config(env, selection="egreedy").centers
+    assert wide[1][0] == pytest.approx(np.quantile(obs[:, 1], 0.025), abs=1e-6)
+    assert wide[1][0] < config.centers[1][0]
+
+
+def test_an_unbounded_input_keeps_the_wide_range_where_random_play_lasts():
+    """Reach with its input left undeclared: random play runs every episode to its
+    40-step limit, so the input spans the probe's 2.5-97.5% quantiles as in every
+    other mode (the middle half hurt the lasting tasks: a park env 45-48% -> 21-28%,
+    MountainCar with its velocity undeclared 69-73% -> 53-55%).
+
+    Catches: the middle half applied whatever random play does."""
+    class Undeclared(Reach):
+        def obs_bounds(self, params):
+            return ((-np.inf, np.inf),)
+
+    env = Undeclared()
+    med, T = _median_episode(env)
+    assert med == T and not derived.fails_fast(env)
+    obs = probe_observations(env)
+    lo, hi = np.quantile(obs[:, 0], (0.025, 0.975))
+    want = np.float32(np.linspace(lo, hi, 6))
+    np.testing.assert_allclose(fqjax.default_config(env, selection="optimistic").centers[0],
+                               want, rtol=0, atol=1e-6)
 
 
 def test_the_probe_is_kept_and_cannot_be_changed():

@@ -46,9 +46,10 @@ SMALL = {
     # 16 learners, 10 blocks: payoff 0.18 -> 0.85 at 64 learners (test_honoured).
     "chase_ball": dict(env={}, config=dict(blocks=10), params={}, learners=16,
                        rise=0.3, gain=0.25, every=0.5),
-    # The paper's protocol at the derived defaults (81 rules, gamma 0.96, q_init 22.8,
-    # epsilon 0, re-test pick): measured payoff 0.045 -> 0.99, test-payoff gain 0.98
-    # over random FCSs, 15 of 16 succeed from all 10 starts (random FCSs 0).
+    # The paper's protocol at the derived defaults (81 rules, the velocities over the
+    # probe's middle half, gamma 0.96, q_init 22.8, epsilon 0, re-test pick): measured
+    # payoff 0.33 -> 1.00, test-payoff gain 0.97 (SE 0.005) over random FCSs, 15 of 16
+    # succeed from all 10 starts (random FCSs 0).
     "CartPole-v1": dict(env={}, config={}, params={}, learners=16,
                         rise=0.5, gain=0.5, every=0.6),
     # Derived: 6 sets per input (36 rules), q_init -1 under -1 rewards, epsilon 0:

@@ -28,6 +28,11 @@ sets per input         ``m = (0.4 N / K)^(1/d)``; the nearest count, the nearest
                        *even* count where ``d <= 2``; within [2, 6]; the same on
                        every input (an env's own partitions, ``env.default_centers``,
                        come first)
+unbounded inputs       the probe's 25-75% quantiles where random play fails fast
+                       (its median episode ends at a terminal within ``T / 4``
+                       steps: its spread is a falling system's, wider than what a
+                       controller that holds it sees), else the 2.5-97.5% of
+                       :mod:`~fqjax.env.partitions`' rule; declared bounds are kept
 best FCS               by re-test (``best="retest"``) where trials start at random
                        (``start="random"``), by trial payoff where they cycle
                        through the test starts (chase-ball's ``"paper"`` schedule)
@@ -46,7 +51,7 @@ import math
 import numpy as np
 
 from fqjax.config import MAX_RULES
-from fqjax.env.partitions import PROBE_EPISODES, probe_episodes
+from fqjax.env.partitions import PROBE_EPISODES, PROBE_QUANTILES, probe_episodes
 
 #: The rules' constants (docs/defaults_study/README.md: where each comes from).
 HORIZON_FRACTION = 4.0          # H = T / 4 ...
@@ -57,6 +62,8 @@ SETS_RANGE = (2, 6)
 EVEN_SETS_MAX_INPUTS = 2        # d <= 2: an even count of sets per input
 Q_GUARD = 2.0                   # q_max = max(100, 2 x the largest |discounted return|)
 Q_MAX_FLOOR = 100.0
+FAILS_FAST = 0.25               # random play fails fast: median episode < T / 4 steps ...
+FAILING_QUANTILES = (0.25, 0.75)  # ... then an unbounded input spans the probe's middle half
 
 #: The learner numbers the rules set (the rest keep Params' defaults).
 DERIVED = ("alpha", "gamma", "lambda_", "epsilon", "q_init", "q_max")
@@ -75,6 +82,42 @@ def derived_sets(env, trials: int) -> tuple[int, ...]:
     while n > SETS_RANGE[0] and n ** d > MAX_RULES:
         n -= 1
     return (n,) * d
+
+
+def derived_quantiles(env, params=None) -> tuple[float, float]:
+    """The probe quantiles that bound an unbounded input (one the env declares no
+    finite range for) of ``env`` (numbers ``params``, default ``env.params``):
+    ``FAILING_QUANTILES`` (25-75%) where random play fails fast (the probe's median
+    episode ends at a terminal within ``T / 4`` steps), else the partitions' own
+    ``PROBE_QUANTILES`` (2.5-97.5%).
+
+    Where random commands topple the system within a few steps (CartPole: a median
+    of 20 of 500), most of their spread is the fall itself; a learner that holds it
+    lives in the middle of that spread, and sets spaced over the whole of it leave
+    the balancing states between the centres. Where random play lasts (a stable
+    system: a random walk), its spread is narrower than what a controller drives it
+    to, and the wide quantiles stay. docs/defaults_study/README.md, "Unbounded
+    inputs": CartPole-v1 86-88% -> 98-99% (4 development seeds), 4 variants of its
+    physics 52-98% -> 95-100%; the 25-75% range hurts the lasting tasks (a park env
+    45-48% -> 21-28%, MountainCar with its velocity undeclared 69-73% -> 53-55%),
+    which the rule leaves at 2.5-97.5%. (The probe cannot tell a terminal that is a
+    failure from one that is a goal: where random play reaches the goal within a
+    quarter of the trial, the middle half is used too.)"""
+    params = env.params if params is None else params
+    bounds = [tuple(float(v) for v in b) for b in env.obs_bounds(params)]
+    if all(math.isfinite(lo) and math.isfinite(hi) for lo, hi in bounds):
+        return PROBE_QUANTILES                  # no unbounded input: no probe needed
+    return FAILING_QUANTILES if fails_fast(env, params) else PROBE_QUANTILES
+
+
+def fails_fast(env, params=None) -> bool:
+    """Random play ends at a terminal within ``T / 4`` steps in the probe's median
+    episode (an episode that reaches the time limit counts as ``T`` steps)."""
+    params = env.params if params is None else params
+    _, _, _, terminal, ended = probe_episodes(env, PROBE_EPISODES, 0, params)
+    T = terminal.shape[1]
+    steps = np.where(terminal.any(axis=1), (~ended).sum(axis=1), T)
+    return bool(np.median(steps) < FAILS_FAST * T)
 
 
 def derived_best(start: str) -> str:

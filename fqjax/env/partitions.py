@@ -14,6 +14,8 @@ The rule for each input i of ``env.obs_names``, with ``n`` sets:
    episodes of uniformly random commands from the env's random starts (key 0; a
    fixed, seeded sample, so the partition is the same every time). A bound the
    env does declare is kept; the quantile replaces only the missing one(s).
+   (``optimistic``'s defaults narrow the quantiles to 25-75% where random play
+   fails fast: ``fqjax.env.derived.derived_quantiles``.)
 
 The rule base is always the full grid of the inputs' sets.
 """
@@ -97,10 +99,11 @@ def probe_observations(env, episodes: int = PROBE_EPISODES, seed: int = 0, param
     return obs[~done]
 
 
-def default_centers(env, sets_per_input=3, params=None):
+def default_centers(env, sets_per_input=3, params=None, quantiles=PROBE_QUANTILES):
     """Per input, ``n`` ascending centres by the rule of this module's docstring.
 
-    ``sets_per_input``: an int for every input, or one per input.
+    ``sets_per_input``: an int for every input, or one per input; ``quantiles``: the
+    (low, high) probe quantiles that bound an unbounded input.
     """
     params = env.params if params is None else params
     names = tuple(env.obs_names)
@@ -128,7 +131,7 @@ def default_centers(env, sets_per_input=3, params=None):
         if not (math.isfinite(lo) and math.isfinite(hi)):
             if probe is None:
                 probe = probe_observations(env, params=params)
-            q_lo, q_hi = np.quantile(probe[:, i], PROBE_QUANTILES)
+            q_lo, q_hi = np.quantile(probe[:, i], quantiles)
             lo = lo if math.isfinite(lo) else float(q_lo)
             hi = hi if math.isfinite(hi) else float(q_hi)
         if not hi > lo:
