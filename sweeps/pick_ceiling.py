@@ -23,6 +23,7 @@ import numpy as np
 import fqjax
 from fqjax import keys
 from fqjax.learner.protocol import best_trial, greedy_test
+from fqjax.xla_options import compiler_options
 
 
 def main():
@@ -47,14 +48,16 @@ def main():
     lkeys = keys.learner_keys(jnp.asarray(r.key), jnp.asarray(r.learner_ids))
 
     def scores(runs, retest):
-        f = jax.jit(jax.vmap(lambda k, w, p: greedy_test(k, w, p, config, env, runs, 0, retest)))
+        f = jax.jit(jax.vmap(lambda k, w, p: greedy_test(k, w, p, config, env, runs, 0, retest)),
+                    compiler_options=compiler_options())
         parts = [jax.device_get(f(lkeys[lo:lo + 128], jnp.asarray(fcs[lo:lo + 128], jnp.int32),
                                   jax.tree.map(lambda x: x[lo:lo + 128], r.params)))
                  for lo in range(0, n, 128)]
         return np.concatenate([p[0] for p in parts])   # payoff [n, 30, runs]
     re_pay = scores(30, True)
     test_ok = np.asarray(jax.device_get(jax.jit(jax.vmap(
-        lambda k, w, p: greedy_test(k, w, p, config, env, env.num_test_starts, 0, False)[1]))(
+        lambda k, w, p: greedy_test(k, w, p, config, env, env.num_test_starts, 0, False)[1]),
+        compiler_options=compiler_options())(
             lkeys, jnp.asarray(fcs, jnp.int32), r.params))).all(-1)   # [n, 30]
     rows = np.arange(n)
     shipped = 20 + best_trial(re_pay[:, 20:, :env.num_test_starts].mean(-1))

@@ -40,6 +40,7 @@ from fqjax.app.bench import machine_facts
 from fqjax.learner.protocol import best_trial
 from fqjax.learner.rollout import test_run
 from fqjax.studies import stats
+from fqjax.xla_options import compiler_options
 
 
 def retest_program(config, env):
@@ -56,7 +57,10 @@ def retest_program(config, env):
             return r.steps.sum(), r.payoff.mean()
         steps, score = jax.vmap(per_fcs)(fcs_set)
         return steps.sum(), score
-    return jax.jit(jax.vmap(one))
+    # fqjax's own options (YNNPACK fusions off): with the small-loop option that
+    # ``import fqjax`` sets, XLA:CPU cannot compile this loop with them on
+    # ("Fusion kind not implemented on CPU").
+    return jax.jit(jax.vmap(one), compiler_options=compiler_options())
 
 
 def retest(result, winners, program):
