@@ -1,0 +1,131 @@
+"""The range an unbounded input's sets span (issue 23; docs/defaults_study/README.md,
+"Unbounded inputs"): ``optimistic`` at its shipped defaults with the probe quantiles of
+the undeclared inputs forced, explicit centres for chosen inputs, changed env numbers
+(CartPole variants), inputs whose declared range is dropped, or alpha decayed over the
+protocol; trained and tested like ``fqjax train`` (best FCS by re-test).
+
+    python sweeps/unbounded_ranges.py --task CartPole-v1 --seed 0 1 --quantile 0.25
+    python sweeps/unbounded_ranges.py --task CartPole-v1 --seed 0 --quantile 0.025 --envp force_mag=5.0
+    python sweeps/unbounded_ranges.py --task MountainCar-v0 --seed 0 1 --undeclare 1 --quantile 0.25
+    python sweeps/unbounded_ranges.py --task park --seed 0 1 --quantile 0.005
+    python sweeps/unbounded_ranges.py --task CartPole-v1 --seed 0 1 --centers 0=-2.4:2.4:3
+
+``--quantile q`` bounds every undeclared input by the probe's (q, 1 - q) quantiles
+instead of what ``fqjax.env.derived.derived_quantiles`` picks; ``--centers i=lo:hi:n``
+puts input i's n centres evenly from lo to hi; ``--envp NAME=VALUE`` changes an env
+number before the defaults are derived (they probe the changed env); ``--undeclare i``
+drops input i's declared range (it then comes from the probe); ``--alpha-final f``
+scales alpha along a half cosine from 1 at the first trial to f at the last block's
+(a study-only patch of the schedule; lockstep, which reads it: the same bits as lanes
+otherwise). ``park`` and ``reach`` are sweeps/defaults_study.py's user envs. One JSON
+line per seed is appended to ``--out``. Single process; pin it to a core and one device
+(``XLA_FLAGS=--xla_force_host_platform_device_count=1``) to compare its seconds.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import fqjax
+from fqjax import defaults
+
+
+def _env(task, envp, undeclare):
+    if task in ("park", "reach") or "@" in task:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import defaults_study                     # a script beside this one
+        env = defaults_study.make_task(task)
+    else:
+        env = fqjax.make_env(task)
+    if envp:
+        env.params = env.params.replace(**envp)
+    if undeclare:
+        declared = env.obs_bounds
+
+        def obs_bounds(params):
+            b = [tuple(x) for x in declared(params)]
+            for i in undeclare:
+                b[i] = (-np.inf, np.inf)
+            return tuple(b)
+        env.obs_bounds = obs_bounds
+    return env
+
+
+def _alpha_decay(final):
+    """Patches the schedule so that alpha follows a half cosine to ``final`` x alpha."""
+    import optax
+    from fqjax.learner import schedules
+    at_trial = schedules.at_trial
+
+    def decayed(params, t, config):
+        p = at_trial(params, t, config)
+        scale = optax.cosine_decay_schedule(1.0, schedules.decay_trials(config), alpha=final)
+        return p.replace(alpha=p.alpha * scale(t))
+    schedules.at_trial = decayed
+
+
+def _kv(items, cast=float):
+    return {k: cast(v) for k, v in (x.split("=", 1) for x in items)}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", default="CartPole-v1")
+    ap.add_argument("--learners", type=int, default=256)
+    ap.add_argument("--seed", type=int, nargs="+", default=[0])
+    ap.add_argument("--quantile", type=float, default=None)
+    ap.add_argument("--centers", action="append", default=[], metavar="I=LO:HI:N")
+    ap.add_argument("--envp", action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--undeclare", type=int, action="append", default=[])
+    ap.add_argument("--alpha-final", type=float, default=None)
+    ap.add_argument("--out", default="runs/unbounded_ranges.jsonl")
+    a = ap.parse_args()
+    if a.quantile is not None and not 0 < a.quantile < 0.5:
+        ap.error(f"--quantile must be in (0, 0.5), got {a.quantile}")
+    env = _env(a.task, _kv(a.envp), a.undeclare)
+    if a.quantile is not None:
+        q = (a.quantile, 1 - a.quantile)
+        defaults.derived_quantiles = lambda env, params=None: q   # what default_config reads
+    if a.alpha_final is not None:
+        _alpha_decay(a.alpha_final)
+    config = fqjax.default_config(env, selection="optimistic")
+    if a.centers:
+        centers = list(config.centers)
+        for i, spec in _kv(a.centers, str).items():
+            lo, hi, n = spec.split(":")
+            centers[int(i)] = tuple(float(np.float32(c)) for c in np.linspace(float(lo), float(hi), int(n)))
+        config = dataclasses.replace(config, centers=tuple(centers))
+    params = fqjax.default_params(config, env)
+    lasting = a.task.startswith("MountainCar") or a.task in ("park", "reach")
+    stepping = "lockstep" if lasting or a.alpha_final is not None else "lanes"
+    print("centres:", config.centers, flush=True)
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    for seed in a.seed:
+        t0 = time.perf_counter()
+        r = fqjax.train(seed, config, params, a.learners, env, stepping=stepping)
+        _, suc = fqjax.evaluate(r)
+        every = suc.all(axis=1)
+        rate, lo, hi = fqjax.wilson_ci(int(every.sum()), every.size)
+        success = np.asarray(r.success)
+        first = np.where(success.any(1), success.argmax(1), -1)
+        row = dict(task=a.task, seed=seed, learners=a.learners, quantile=a.quantile,
+                   centers_override=a.centers, envp=a.envp, undeclare=a.undeclare,
+                   alpha_final=a.alpha_final, centers=config.centers,
+                   test_all=rate, test_all_ci95=[lo, hi], test_success_per_run=float(suc.mean()),
+                   passes_per_learner=np.bincount(suc.sum(1), minlength=suc.shape[1] + 1).tolist(),
+                   first_success_trial_median=float(np.median(first[first >= 0])) if (first >= 0).any() else None,
+                   payoff_last_block=float(r.block_mean("payoff").mean(0)[-1]),
+                   steps_per_learner=float(r.steps.sum(1).mean()), wall_s=time.perf_counter() - t0)
+        print(json.dumps(row), flush=True)
+        with open(a.out, "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":
+    main()
