@@ -52,7 +52,9 @@ def default_config(env=None, sets_per_input=None, **overrides) -> Config:
         if sets_per_input is None:
             sets_per_input = _default_sets(env, overrides, optimistic)
         # optimistic: an unbounded input's range by the derived quantiles
-        kw["centers"] = (default_centers(env, sets_per_input, quantiles=derived_quantiles(env))
+        # (lazily: a bad count is named before the probe runs)
+        kw["centers"] = (default_centers(env, sets_per_input,
+                                         quantiles=lambda: derived_quantiles(env))
                          if optimistic else default_centers(env, sets_per_input))
     elif sets_per_input is not None:
         raise ValueError("give centers or sets_per_input, not both")

@@ -17,7 +17,8 @@ number before the defaults are derived (they probe the changed env); ``--undecla
 drops input i's declared range (it then comes from the probe); ``--alpha-final f``
 scales alpha along a half cosine from 1 at the first trial to f at the last block's
 (a study-only patch of the schedule; lockstep, which reads it: the same bits as lanes
-otherwise). ``park`` and ``reach`` are sweeps/defaults_study.py's user envs. One JSON
+otherwise); ``--facts`` prints the centres, the probe's median episode and whether
+random play fails fast, and stops. ``park`` and ``reach`` are sweeps/defaults_study.py's user envs. One JSON
 line per seed is appended to ``--out``. Single process; pin it to a core and one device
 (``XLA_FLAGS=--xla_force_host_platform_device_count=1``) to compare its seconds.
 """
@@ -34,6 +35,8 @@ import numpy as np
 
 import fqjax
 from fqjax import defaults
+from fqjax.env import derived
+from fqjax.env.partitions import probe_episodes
 
 
 def _env(task, envp, undeclare):
@@ -43,7 +46,7 @@ def _env(task, envp, undeclare):
         env = defaults_study.make_task(task)
     else:
         env = fqjax.make_env(task)
-    if envp:
+    if envp:      # (a gymnax env's reward range stays the one its own numbers gave)
         env.params = env.params.replace(**envp)
     if undeclare:
         declared = env.obs_bounds
@@ -84,6 +87,8 @@ def main():
     ap.add_argument("--envp", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--undeclare", type=int, action="append", default=[])
     ap.add_argument("--alpha-final", type=float, default=None)
+    ap.add_argument("--facts", action="store_true",
+                    help="print the centres and whether random play fails fast; no training")
     ap.add_argument("--out", default="runs/unbounded_ranges.jsonl")
     a = ap.parse_args()
     if a.quantile is not None and not 0 < a.quantile < 0.5:
@@ -104,7 +109,13 @@ def main():
     params = fqjax.default_params(config, env)
     lasting = a.task.startswith("MountainCar") or a.task in ("park", "reach")
     stepping = "lockstep" if lasting or a.alpha_final is not None else "lanes"
-    print("centres:", config.centers, flush=True)
+    _, _, _, terminal, ended = probe_episodes(env)
+    T = terminal.shape[1]
+    median = float(np.median(np.where(terminal.any(1), (~ended).sum(1), T)))
+    facts = dict(fails_fast=derived.fails_fast(env), probe_median_episode=median, T=T)
+    print("centres:", config.centers, facts, flush=True)
+    if a.facts:
+        return
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     for seed in a.seed:
         t0 = time.perf_counter()
@@ -116,7 +127,7 @@ def main():
         first = np.where(success.any(1), success.argmax(1), -1)
         row = dict(task=a.task, seed=seed, learners=a.learners, quantile=a.quantile,
                    centers_override=a.centers, envp=a.envp, undeclare=a.undeclare,
-                   alpha_final=a.alpha_final, centers=config.centers,
+                   alpha_final=a.alpha_final, centers=config.centers, **facts,
                    test_all=rate, test_all_ci95=[lo, hi], test_success_per_run=float(suc.mean()),
                    passes_per_learner=np.bincount(suc.sum(1), minlength=suc.shape[1] + 1).tolist(),
                    first_success_trial_median=float(np.median(first[first >= 0])) if (first >= 0).any() else None,

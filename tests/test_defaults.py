@@ -190,8 +190,8 @@ def test_an_unbounded_input_spans_the_middle_half_where_random_play_fails_fast()
     """CartPole: random play's median episode ends after 20 of 500 steps (under
     T / 4 = 125), so optimistic spans its two velocities (no declared bound) over the
     probe's 25-75% quantiles, evenly; the position and the angle keep their declared
-    ranges, and the other modes keep the 2.5-97.5% rule. docs/defaults_study: 86-88%
-    -> 98-99% of learners from all 10 starts on development seeds.
+    ranges, and the other modes keep the 2.5-97.5% rule. docs/defaults_study: 88.7/87.1%
+    -> 97.7/96.1% of learners from all 10 starts on development seeds 0/1.
 
     Catches: the middle half not used where random play fails fast, or used on the
     declared inputs (x at +-2.4 instead of +-4.8: 29%)."""
@@ -213,25 +213,46 @@ def test_an_unbounded_input_spans_the_middle_half_where_random_play_fails_fast()
     assert wide[1][0] < config.centers[1][0]
 
 
-def test_an_unbounded_input_keeps_the_wide_range_where_random_play_lasts():
-    """Reach with its input left undeclared: random play runs every episode to its
-    40-step limit, so the input spans the probe's 2.5-97.5% quantiles as in every
-    other mode (the middle half hurt the lasting tasks: a park env 45-48% -> 21-28%,
-    MountainCar with its velocity undeclared 69-73% -> 53-55%).
+class _EndsAt(Reach):
+    """Reach with its input undeclared and every episode ending at a terminal after
+    exactly ``ends`` steps, whatever the commands."""
+    ends = 40
 
-    Catches: the middle half applied whatever random play does."""
-    class Undeclared(Reach):
-        def obs_bounds(self, params):
-            return ((-np.inf, np.inf),)
+    def obs_bounds(self, params):
+        return ((-np.inf, np.inf),)
 
-    env = Undeclared()
+    def step(self, state, command, key, noise, params):
+        new, obs, reward, _ = super().step(state, command, key, noise, params)
+        done = new.t >= self.ends
+        return new.replace(done=done), obs, reward, done
+
+
+def _wide_and_middle(env):
+    """The optimistic centres of ``env``'s one input, and those of the probe's
+    2.5-97.5% and 25-75% quantiles (6 sets, float32 as Config keeps them)."""
+    obs = probe_observations(env)[:, 0]
+    got = np.asarray(fqjax.default_config(env, selection="optimistic").centers[0])
+    spread = [np.float32(np.linspace(*np.quantile(obs, q), 6)) for q in ((0.025, 0.975), (0.25, 0.75))]
+    return got, spread
+
+
+@pytest.mark.parametrize("ends, fails", [(9, True), (10, False), (40, False)])
+def test_an_unbounded_input_keeps_the_wide_range_where_random_play_lasts(ends, fails):
+    """An undeclared input spans the probe's 25-75% quantiles only where the median
+    episode ends in fewer than T / 4 = 10 of Reach's 40 steps (9), and 2.5-97.5%, as
+    in every other mode, where it lasts (10, 40): the middle half hurt the lasting
+    tasks (a park env 45-48% -> 21-28%, MountainCar with its velocity undeclared
+    69-73% -> 53-55%).
+
+    Catches: the middle half applied whatever random play does, or the threshold
+    moved off a quarter of the trial."""
+    env = type("EndsAt", (_EndsAt,), {"ends": ends})()
     med, T = _median_episode(env)
-    assert med == T and not derived.fails_fast(env)
-    obs = probe_observations(env)
-    lo, hi = np.quantile(obs[:, 0], (0.025, 0.975))
-    want = np.float32(np.linspace(lo, hi, 6))
-    np.testing.assert_allclose(fqjax.default_config(env, selection="optimistic").centers[0],
-                               want, rtol=0, atol=1e-6)
+    assert med == ends and T == 40
+    assert derived.fails_fast(env) == fails
+    got, (wide, middle) = _wide_and_middle(env)
+    np.testing.assert_allclose(got, middle if fails else wide, rtol=0, atol=1e-6)
+    assert not np.allclose(wide, middle)
 
 
 def test_the_probe_is_kept_and_cannot_be_changed():

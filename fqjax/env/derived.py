@@ -29,9 +29,9 @@ sets per input         ``m = (0.4 N / K)^(1/d)``; the nearest count, the nearest
                        every input (an env's own partitions, ``env.default_centers``,
                        come first)
 unbounded inputs       the probe's 25-75% quantiles where random play fails fast
-                       (its median episode ends at a terminal within ``T / 4``
-                       steps: its spread is a falling system's, wider than what a
-                       controller that holds it sees), else the 2.5-97.5% of
+                       (its median episode ends at a terminal in fewer than
+                       ``T / 4`` steps: its spread is a falling system's, wider
+                       than what a controller that holds it sees), else the 2.5-97.5% of
                        :mod:`~fqjax.env.partitions`' rule; declared bounds are kept
 best FCS               by re-test (``best="retest"``) where trials start at random
                        (``start="random"``), by trial payoff where they cycle
@@ -88,7 +88,7 @@ def derived_quantiles(env, params=None) -> tuple[float, float]:
     """The probe quantiles that bound an unbounded input (one the env declares no
     finite range for) of ``env`` (numbers ``params``, default ``env.params``):
     ``FAILING_QUANTILES`` (25-75%) where random play fails fast (the probe's median
-    episode ends at a terminal within ``T / 4`` steps), else the partitions' own
+    episode ends at a terminal in fewer than ``T / 4`` steps), else the partitions' own
     ``PROBE_QUANTILES`` (2.5-97.5%).
 
     Where random commands topple the system within a few steps (CartPole: a median
@@ -97,8 +97,8 @@ def derived_quantiles(env, params=None) -> tuple[float, float]:
     the balancing states between the centres. Where random play lasts (a stable
     system: a random walk), its spread is narrower than what a controller drives it
     to, and the wide quantiles stay. docs/defaults_study/README.md, "Unbounded
-    inputs": CartPole-v1 86-88% -> 98-99% (4 development seeds), 4 variants of its
-    physics 52-98% -> 95-100%; the 25-75% range hurts the lasting tasks (a park env
+    inputs": CartPole-v1 88.7/87.1% -> 97.7/96.1% (development seeds 0/1; 98.5% on 4
+    fresh seeds), 4 variants of its physics 52-98% -> 95-100%; the 25-75% range hurts the lasting tasks (a park env
     45-48% -> 21-28%, MountainCar with its velocity undeclared 69-73% -> 53-55%),
     which the rule leaves at 2.5-97.5%. (The probe cannot tell a terminal that is a
     failure from one that is a goal: where random play reaches the goal within a
@@ -111,8 +111,8 @@ def derived_quantiles(env, params=None) -> tuple[float, float]:
 
 
 def fails_fast(env, params=None) -> bool:
-    """Random play ends at a terminal within ``T / 4`` steps in the probe's median
-    episode (an episode that reaches the time limit counts as ``T`` steps)."""
+    """Random play ends at a terminal in fewer than ``T / 4`` steps in the probe's
+    median episode (an episode that reaches the time limit counts as ``T`` steps)."""
     params = env.params if params is None else params
     _, _, _, terminal, ended = probe_episodes(env, PROBE_EPISODES, 0, params)
     T = terminal.shape[1]

@@ -103,7 +103,9 @@ def default_centers(env, sets_per_input=3, params=None, quantiles=PROBE_QUANTILE
     """Per input, ``n`` ascending centres by the rule of this module's docstring.
 
     ``sets_per_input``: an int for every input, or one per input; ``quantiles``: the
-    (low, high) probe quantiles that bound an unbounded input.
+    (low, high) probe quantiles that bound an unbounded input, or a function of no
+    arguments that gives them (called only once the counts are checked and an
+    unbounded input needs them: it may run the probe).
     """
     params = env.params if params is None else params
     names = tuple(env.obs_names)
@@ -131,6 +133,7 @@ def default_centers(env, sets_per_input=3, params=None, quantiles=PROBE_QUANTILE
         if not (math.isfinite(lo) and math.isfinite(hi)):
             if probe is None:
                 probe = probe_observations(env, params=params)
+                quantiles = quantiles() if callable(quantiles) else quantiles
             q_lo, q_hi = np.quantile(probe[:, i], quantiles)
             lo = lo if math.isfinite(lo) else float(q_lo)
             hi = hi if math.isfinite(hi) else float(q_hi)
