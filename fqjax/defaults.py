@@ -17,7 +17,7 @@ import dataclasses
 from fqjax.config import Config, Params
 from fqjax.env.derived import (DERIVED, derived_best, derived_numbers, derived_quantiles,
                                 derived_sets)
-from fqjax.env.partitions import default_centers
+from fqjax.env.partitions import PROBE_QUANTILES, default_centers
 from fqjax.env.registry import resolve
 
 _CONFIG_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Config)}
@@ -51,11 +51,10 @@ def default_config(env=None, sets_per_input=None, **overrides) -> Config:
     if "centers" not in overrides:
         if sets_per_input is None:
             sets_per_input = _default_sets(env, overrides, optimistic)
-        # optimistic: an unbounded input's range by the derived quantiles
-        # (lazily: a bad count is named before the probe runs)
-        kw["centers"] = (default_centers(env, sets_per_input,
-                                         quantiles=lambda: derived_quantiles(env))
-                         if optimistic else default_centers(env, sets_per_input))
+        # optimistic: an unbounded input's range by the derived quantiles, asked for
+        # lazily (a bad count is named before the probe runs)
+        quantiles = (lambda: derived_quantiles(env)) if optimistic else PROBE_QUANTILES
+        kw["centers"] = default_centers(env, sets_per_input, quantiles=quantiles)
     elif sets_per_input is not None:
         raise ValueError("give centers or sets_per_input, not both")
     kw.update(overrides)

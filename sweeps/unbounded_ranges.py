@@ -36,7 +36,6 @@ import numpy as np
 import fqjax
 from fqjax import defaults
 from fqjax.env import derived
-from fqjax.env.partitions import probe_episodes
 
 
 def _env(task, envp, undeclare):
@@ -109,10 +108,8 @@ def main():
     params = fqjax.default_params(config, env)
     lasting = a.task.startswith("MountainCar") or a.task in ("park", "reach")
     stepping = "lockstep" if lasting or a.alpha_final is not None else "lanes"
-    _, _, _, terminal, ended = probe_episodes(env)
-    T = terminal.shape[1]
-    median = float(np.median(np.where(terminal.any(1), (~ended).sum(1), T)))
-    facts = dict(fails_fast=derived.fails_fast(env), probe_median_episode=median, T=T)
+    facts = dict(fails_fast=derived.fails_fast(env),
+                 probe_median_episode=derived.probe_median_episode(env), T=env.max_steps)
     print("centres:", config.centers, facts, flush=True)
     if a.facts:
         return

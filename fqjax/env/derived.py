@@ -86,7 +86,8 @@ def derived_sets(env, trials: int) -> tuple[int, ...]:
 
 def derived_quantiles(env, params=None) -> tuple[float, float]:
     """The probe quantiles that bound an unbounded input (one the env declares no
-    finite range for) of ``env`` (numbers ``params``, default ``env.params``):
+    finite range for) of ``env`` (numbers ``params``, default ``env.params``; it runs
+    the probe, so ``default_config`` asks only where an input is unbounded):
     ``FAILING_QUANTILES`` (25-75%) where random play fails fast (the probe's median
     episode ends at a terminal in fewer than ``T / 4`` steps), else the partitions' own
     ``PROBE_QUANTILES`` (2.5-97.5%).
@@ -103,21 +104,21 @@ def derived_quantiles(env, params=None) -> tuple[float, float]:
     which the rule leaves at 2.5-97.5%. (The probe cannot tell a terminal that is a
     failure from one that is a goal: where random play reaches the goal within a
     quarter of the trial, the middle half is used too.)"""
-    params = env.params if params is None else params
-    bounds = [tuple(float(v) for v in b) for b in env.obs_bounds(params)]
-    if all(math.isfinite(lo) and math.isfinite(hi) for lo, hi in bounds):
-        return PROBE_QUANTILES                  # no unbounded input: no probe needed
     return FAILING_QUANTILES if fails_fast(env, params) else PROBE_QUANTILES
 
 
 def fails_fast(env, params=None) -> bool:
     """Random play ends at a terminal in fewer than ``T / 4`` steps in the probe's
-    median episode (an episode that reaches the time limit counts as ``T`` steps)."""
+    median episode."""
+    return probe_median_episode(env, params) < FAILS_FAST * env.max_steps
+
+
+def probe_median_episode(env, params=None) -> float:
+    """The probe's median episode length in steps (one that reaches the time limit
+    counts as ``T``)."""
     params = env.params if params is None else params
     _, _, _, terminal, ended = probe_episodes(env, PROBE_EPISODES, 0, params)
-    T = terminal.shape[1]
-    steps = np.where(terminal.any(axis=1), (~ended).sum(axis=1), T)
-    return bool(np.median(steps) < FAILS_FAST * T)
+    return float(np.median((~ended).sum(axis=1)))
 
 
 def derived_best(start: str) -> str:
