@@ -20,7 +20,9 @@ list (one row per task and seed, appended as each finishes):
 ``--rule NAME=VALUE`` changes a rule constant (development sweeps), ``--param
 NAME=VALUE`` sets a learner param outright, ``--sets 6,6`` the sets per input.
 Tasks: a gymnax id, ``chase_ball``, ``reach`` (the user env of tests/test_user_env.py,
-copied below), and ``ID@T`` for a gymnax id with ``max_steps=T`` (an untuned variant).
+imported below), ``park`` and ``swing`` (user envs written for this study and its
+follow-up, tuned by nobody), and ``ID@T`` for a gymnax id with ``max_steps=T`` (an
+untuned variant).
 """
 from __future__ import annotations
 
@@ -115,12 +117,84 @@ class Park:
         return state.done
 
 
+# -- a third user env, written to test a resolution rule (docs/defaults_study/README.md,
+#    "Resolution"), tuned on by nobody ----------------------------------------------------
+
+@struct.dataclass
+class SwingParams:
+    torque: float = 2.0      # |angular acceleration| of PUSH_LEFT / PUSH_RIGHT (gravity's is 10)
+    dt: float = 0.05         # seconds per step
+    friction: float = 0.1    # angular velocity damping per second
+    noise: float = 0.1       # std of the torque noise (fraction of torque)
+    top: float = 0.85        # |angle| above top x pi: swung up (terminal, success)
+
+
+@struct.dataclass
+class SwingState:
+    theta: jax.Array
+    omega: jax.Array
+    t: jax.Array
+    done: jax.Array
+
+
+class Swing:
+    """A pendulum too weak to lift itself must be swung up: inputs angle from the
+    bottom (wrapped to [-pi, pi]) and angular velocity, commands PUSH_LEFT / COAST /
+    PUSH_RIGHT; reward -1 per step (no reward range declared), terminal (a success)
+    once |angle| > top x pi; random starts near the bottom at rest (tests: 10 of
+    them). The pump takes several swings, like MountainCar's."""
+
+    name = "swing"
+    obs_names = ("angle", "angular_velocity")
+    command_names = ("PUSH_LEFT", "COAST", "PUSH_RIGHT")
+    max_steps = 300
+    num_test_starts = 10
+    params = SwingParams()
+
+    def obs_bounds(self, params):
+        return ((-math.pi, math.pi), (-8.0, 8.0))
+
+    def check_params(self, params):
+        pass
+
+    def random_start(self, key, params):
+        return jax.random.uniform(key, (), minval=-0.2, maxval=0.2)
+
+    def test_start(self, index, key, params):
+        return self.random_start(key, params)
+
+    def reset(self, start, key, noise, params):
+        z = jnp.zeros((), jnp.float32)
+        state = SwingState(theta=jnp.asarray(start, jnp.float32), omega=z,
+                           t=jnp.zeros((), jnp.int32), done=jnp.zeros((), bool))
+        return state, jnp.stack([state.theta, state.omega])
+
+    def step(self, state, command, key, noise, params):
+        u = (jnp.asarray(command, jnp.float32) - 1.0) * params.torque
+        u = u + params.noise * params.torque * jax.random.normal(key)
+        acc = -10.0 * jnp.sin(state.theta) + u - params.friction * state.omega
+        omega = jnp.clip(state.omega + acc * params.dt, -8.0, 8.0)
+        theta = jnp.mod(state.theta + omega * params.dt + jnp.pi, 2 * jnp.pi) - jnp.pi
+        done = jnp.abs(theta) > params.top * jnp.pi
+        new = SwingState(theta=theta, omega=omega, t=state.t + 1, done=done)
+        return new, jnp.stack([theta, omega]), jnp.float32(-1.0), done
+
+    def payoff(self, state, params):
+        return jnp.where(state.done, 1.0 - 0.5 * state.t / self.max_steps, 0.0)
+
+    def success(self, state, params):
+        return state.done
+
+
 def make_task(name):
-    """An env by task name: ``reach``, ``chase_ball``, a gymnax id, or ``ID@T``."""
+    """An env by task name: ``reach``, ``park``, ``swing``, ``chase_ball``, a gymnax id, or
+    ``ID@T``."""
     if name == "reach":
         return Reach()
     if name == "park":
         return Park()
+    if name == "swing":
+        return Swing()
     if "@" in name:
         gid, t = name.split("@")
         return fqjax.make_env(gid, max_steps=int(t))

@@ -1,5 +1,5 @@
-"""The range an unbounded input's sets span (issue 23; docs/defaults_study/README.md,
-"Unbounded inputs"): ``optimistic`` at its shipped defaults with the probe quantiles of
+"""The range an unbounded input's sets span, and the sets per input (issue 23;
+docs/defaults_study/README.md, "Unbounded inputs" and "Resolution"): ``optimistic`` at its shipped defaults with the probe quantiles of
 the undeclared inputs forced, explicit centres for chosen inputs, changed env numbers
 (CartPole variants), inputs whose declared range is dropped, or alpha decayed over the
 protocol; trained and tested like ``fqjax train`` (best FCS by re-test).
@@ -9,6 +9,7 @@ protocol; trained and tested like ``fqjax train`` (best FCS by re-test).
     python sweeps/unbounded_ranges.py --task MountainCar-v0 --seed 0 1 --undeclare 1 --quantile 0.25
     python sweeps/unbounded_ranges.py --task park --seed 0 1 --quantile 0.005
     python sweeps/unbounded_ranges.py --task CartPole-v1 --seed 0 1 --centers 0=-2.4:2.4:3
+    python sweeps/unbounded_ranges.py --task swing --seed 0 1 --sets 4,4
 
 ``--quantile q`` bounds every undeclared input by the probe's (q, 1 - q) quantiles
 instead of what ``fqjax.env.derived.derived_quantiles`` picks; ``--centers i=lo:hi:n``
@@ -17,14 +18,19 @@ number before the defaults are derived (they probe the changed env); ``--undecla
 drops input i's declared range (it then comes from the probe); ``--alpha-final f``
 scales alpha along a half cosine from 1 at the first trial to f at the last block's
 (a study-only patch of the schedule; lockstep, which reads it: the same bits as lanes
-otherwise); ``--facts`` prints the centres, the probe's median episode and whether
-random play fails fast, and stops. ``park`` and ``reach`` are sweeps/defaults_study.py's user envs. One JSON
+otherwise); ``--facts`` prints the centres, the probe's median episode, whether
+random play fails fast, each input's coverage (the probe's 2.5-97.5% spread over the
+partition's width) and the grid cells random play visits, and stops. ``--sets N[,N]``
+sets the sets per input, ``--param NAME=VALUE`` a learner number after the defaults are
+derived, ``--rule NAME=VALUE`` a constant of ``fqjax.env.derived`` before
+(``HORIZON_RANGE=(10.0,50.0)``). ``park``, ``reach`` and ``swing`` are sweeps/defaults_study.py's user envs. One JSON
 line per seed is appended to ``--out``. Single process; pin it to a core and one device
 (``XLA_FLAGS=--xla_force_host_platform_device_count=1``) to compare its seconds.
 """
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import json
 import sys
@@ -39,7 +45,7 @@ from fqjax.env import derived
 
 
 def _env(task, envp, undeclare):
-    if task in ("park", "reach") or "@" in task:
+    if task in ("park", "reach", "swing") or "@" in task:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         import defaults_study                     # a script beside this one
         env = defaults_study.make_task(task)
@@ -72,11 +78,27 @@ def _alpha_decay(final):
     schedules.at_trial = decayed
 
 
+def _print_coverage(env, config):
+    """Per input, the probe's 2.5-97.5% spread over the partition's width (its
+    coverage); and the grid cells (the rules whose centres are nearest) the probe's
+    states visit, out of all."""
+    from fqjax.env.partitions import probe_observations
+    obs = probe_observations(env)
+    nearest = []
+    for i, c in enumerate(config.centers):
+        lo, hi = np.quantile(obs[:, i], (0.025, 0.975))
+        print(f"  {env.obs_names[i]}: coverage {(hi - lo) / (c[-1] - c[0]):.2f}")
+        nearest.append(np.abs(obs[:, i:i + 1] - np.asarray(c)[None]).argmin(1))
+    cells = len(set(zip(*nearest)))
+    print(f"  cells random play visits: {cells} of {config.num_rules} "
+          f"(x {config.num_actions} commands: {cells * config.num_actions} pairs)")
+
+
 def _kv(items, cast=float):
     return {k: cast(v) for k, v in (x.split("=", 1) for x in items)}
 
 
-def main():
+def _parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--task", default="CartPole-v1")
     ap.add_argument("--learners", type=int, default=256)
@@ -86,32 +108,52 @@ def main():
     ap.add_argument("--envp", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--undeclare", type=int, action="append", default=[])
     ap.add_argument("--alpha-final", type=float, default=None)
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="a learner number set after the defaults are derived (e.g. gamma=0.99)")
+    ap.add_argument("--rule", action="append", default=[], metavar="NAME=VALUE",
+                    help="a constant of fqjax.env.derived before the defaults are derived "
+                         "(HORIZON_RANGE=(10.0,50.0))")
+    ap.add_argument("--sets", default=None, metavar="N[,N...]",
+                    help="sets per input (one count, or one per input) instead of the derived ones")
     ap.add_argument("--facts", action="store_true",
-                    help="print the centres and whether random play fails fast; no training")
+                    help="print the centres, whether random play fails fast and what it "
+                         "covers; no training")
     ap.add_argument("--out", default="runs/unbounded_ranges.jsonl")
+    return ap
+
+
+def main():
+    ap = _parser()
     a = ap.parse_args()
     if a.quantile is not None and not 0 < a.quantile < 0.5:
         ap.error(f"--quantile must be in (0, 0.5), got {a.quantile}")
     env = _env(a.task, _kv(a.envp), a.undeclare)
+    for name, value in _kv(a.rule, ast.literal_eval).items():
+        if not hasattr(derived, name):
+            ap.error(f"--rule: fqjax.env.derived has no constant {name!r}")
+        setattr(derived, name, value)
     if a.quantile is not None:
         q = (a.quantile, 1 - a.quantile)
         defaults.derived_quantiles = lambda env, params=None: q   # what default_config reads
     if a.alpha_final is not None:
         _alpha_decay(a.alpha_final)
-    config = fqjax.default_config(env, selection="optimistic")
+    sets = None if a.sets is None else tuple(int(n) for n in a.sets.split(","))
+    config = fqjax.default_config(env, sets_per_input=sets[0] if sets and len(sets) == 1 else sets,
+                                  selection="optimistic")
     if a.centers:
         centers = list(config.centers)
         for i, spec in _kv(a.centers, str).items():
             lo, hi, n = spec.split(":")
             centers[int(i)] = tuple(float(np.float32(c)) for c in np.linspace(float(lo), float(hi), int(n)))
         config = dataclasses.replace(config, centers=tuple(centers))
-    params = fqjax.default_params(config, env)
-    lasting = a.task.startswith("MountainCar") or a.task in ("park", "reach")
+    params = fqjax.default_params(config, env).replace(**_kv(a.param))
+    lasting = a.task.startswith("MountainCar") or a.task in ("park", "reach", "swing")
     stepping = "lockstep" if lasting or a.alpha_final is not None else "lanes"
     facts = dict(fails_fast=derived.fails_fast(env),
                  probe_median_episode=derived.probe_median_episode(env), T=env.max_steps)
     print("centres:", config.centers, facts, flush=True)
     if a.facts:
+        _print_coverage(env, config)
         return
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     for seed in a.seed:
@@ -122,7 +164,7 @@ def main():
         rate, lo, hi = fqjax.wilson_ci(int(every.sum()), every.size)
         success = np.asarray(r.success)
         first = np.where(success.any(1), success.argmax(1), -1)
-        row = dict(task=a.task, seed=seed, learners=a.learners, quantile=a.quantile,
+        row = dict(task=a.task, seed=seed, learners=a.learners, quantile=a.quantile, sets=a.sets, param=a.param, rule=a.rule,
                    centers_override=a.centers, envp=a.envp, undeclare=a.undeclare,
                    alpha_final=a.alpha_final, centers=config.centers, **facts,
                    test_all=rate, test_all_ci95=[lo, hi], test_success_per_run=float(suc.mean()),

@@ -29,10 +29,24 @@ def test_train_writes_results_and_plots(tmp_path, capsys):
     (["--set", "alpha=2"], "params.alpha = 2.0 is outside"),
     (["--set", "bogus=1"], "unknown parameter 'bogus'"),
     (["--set", "env.fov=abc"], "is not a number"),
+    (["--sets", "four"], "--sets: 'four' is not a count"),
+    (["--sets", "1"], "sets_per_input must be an int >= 2"),
+    (["--sets", "4,4"], "one per input (3: "),
 ])
 def test_train_rejects_bad_input(argv, match, capsys, tmp_path):
     assert main(["train", "--out", str(tmp_path)] + argv) == 2
     assert match in capsys.readouterr().err
+
+
+def test_train_sets_choose_the_grid():
+    """--sets: one count for every input, or one per input (before anything compiles)."""
+    from fqjax.app import cli, train_command
+    for text, counts in (("2", (2, 2, 2)), ("2,4,3", (2, 4, 3))):
+        args = cli.parser().parse_args(["train", "--sets", text])
+        _, config, _ = train_command._setup(args)
+        assert tuple(len(c) for c in config.centers) == counts
+    args = cli.parser().parse_args(["train"])                 # chase-ball's own partitions
+    assert train_command._setup(args)[1].num_rules == 27
 
 
 def test_console_script_help():

@@ -25,6 +25,10 @@ def _train_parser(sub):
     t.add_argument("--blocks", type=int, default=30)
     t.add_argument("--trials-per-block", type=int, default=10)
     t.add_argument("--no-camera", action="store_true", help="turn the camera model off")
+    t.add_argument("--sets", default=None, metavar="N[,N...]",
+                   help="fuzzy sets per input, one count for every input or one per input, "
+                        "e.g. --sets 4 or --sets 4,6 (default: the env's own partitions; for "
+                        "optimistic the count derived from the inputs, commands and trials)")
     t.add_argument("--stepping", choices=("lockstep", "lanes"), default="lockstep",
                    help="lockstep (default): a chunk's learners run each trial together; "
                         "lanes: learners never wait for each other (faster where trials "

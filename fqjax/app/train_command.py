@@ -50,6 +50,18 @@ def parse_set(items, params):
     return params
 
 
+def parse_sets(text):
+    """``--sets``: None, one count (``"4"``) or one per input (``"4,6"``)."""
+    if text is None:
+        return None
+    try:
+        counts = tuple(int(n) for n in text.split(","))
+    except ValueError:
+        raise ValueError(f"--sets: {text!r} is not a count or comma-separated counts "
+                         "(e.g. 4 or 4,6)") from None
+    return counts[0] if len(counts) == 1 else counts
+
+
 def start_label(env, i):
     """A test start's name: chase-ball's poses by their numbers, else its index."""
     poses = getattr(env, "test_poses", None)
@@ -66,7 +78,9 @@ def run(args) -> int:
     camera = (f", camera={'on' if bool(params.env.camera) else 'off'}"
               if hasattr(params.env, "camera") else "")
     print(f"fqjax train: {env.name}, {args.learners} learners, seed {args.seed}, "
-          f"selection={config.selection}{camera}, {config.blocks} blocks x "
+          f"selection={config.selection}{camera}, "
+          f"{'x'.join(str(len(c)) for c in config.centers)} sets ({config.num_rules} rules), "
+          f"{config.blocks} blocks x "
           f"{config.trials_per_block} trials -> {out}/", flush=True)
     result, wall = _train(args, env, config, params)
     t1 = time.perf_counter()
@@ -94,7 +108,8 @@ def run(args) -> int:
 def _setup(args):
     """The env, config and params the flags ask for."""
     env = make_env(args.env)
-    config = default_config(env, selection=args.selection, blocks=args.blocks,
+    config = default_config(env, parse_sets(args.sets), selection=args.selection,
+                            blocks=args.blocks,
                             trials_per_block=args.trials_per_block,
                             **({} if args.best is None else {"best": args.best}))
     params = default_params(config, env)

@@ -74,7 +74,14 @@ def derived_sets(env, trials: int) -> tuple[int, ...]:
     rule x command pairs come closest to ``0.4 trials``, the same count on every
     input, within [2, 6] (an even count where the env has at most 2 inputs: a set
     boundary at the middle of each range, where a 1-D or 2-D task's vote must be
-    able to switch). The grid never exceeds ``MAX_RULES`` rules."""
+    able to switch). The grid never exceeds ``MAX_RULES`` rules.
+
+    The weakest rule here (docs/defaults_study/README.md, "Resolution"): the 6 sets it
+    gives a 2-input, 3-command task over 300 trials are what MountainCar-v0 needs (91-93%
+    against 35-39% at 4), while two users' envs written for the study want 4 (a
+    double integrator's stop: 95-97% against 45-48%; a pendulum swing-up: 92-94%
+    against 7-8%), and no fact of the env or the probe found so far tells them
+    apart."""
     d, k = len(env.obs_names), len(env.command_names)
     m = (PAIRS_PER_TRIAL * trials / k) ** (1.0 / d)
     n = 2 * max(1, round(m / 2)) if d <= EVEN_SETS_MAX_INPUTS else round(m)
