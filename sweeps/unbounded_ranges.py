@@ -22,7 +22,7 @@ otherwise); ``--facts`` prints the centres, the probe's median episode, whether
 random play fails fast, each input's coverage (the probe's 2.5-97.5% spread over the
 partition's width) and the grid cells random play visits, and stops. ``--sets N[,N]``
 sets the sets per input, ``--blocks B`` the protocol's blocks (the derived sets follow
-it), ``--param NAME=VALUE`` a learner number after the defaults are
+it), ``--config NAME=VALUE`` a Config field (``membership=trapezoid``), ``--param NAME=VALUE`` a learner number after the defaults are
 derived, ``--rule NAME=VALUE`` a constant of ``fqjax.env.derived`` before
 (``HORIZON_RANGE=(10.0,50.0)``). ``park``, ``reach`` and ``swing`` are sweeps/defaults_study.py's user envs. One JSON
 line per seed is appended to ``--out``. Single process; pin it to a core and one device
@@ -114,6 +114,9 @@ def _parser():
     ap.add_argument("--rule", action="append", default=[], metavar="NAME=VALUE",
                     help="a constant of fqjax.env.derived before the defaults are derived "
                          "(HORIZON_RANGE=(10.0,50.0))")
+    ap.add_argument("--config", action="append", default=[], metavar="NAME=VALUE",
+                    help="a Config field (membership=gaussian, tnorm=min, inference=max, "
+                         "credit=all, target=sarsa)")
     ap.add_argument("--blocks", type=int, default=None,
                     help="blocks of the protocol (default 30; the derived sets follow it)")
     ap.add_argument("--sets", default=None, metavar="N[,N...]",
@@ -143,7 +146,8 @@ def main():
     sets = None if a.sets is None else tuple(int(n) for n in a.sets.split(","))
     config = fqjax.default_config(env, sets_per_input=sets[0] if sets and len(sets) == 1 else sets,
                                   selection="optimistic",
-                                  **({} if a.blocks is None else {"blocks": a.blocks}))
+                                  **({} if a.blocks is None else {"blocks": a.blocks}),
+                                  **_kv(a.config, str))
     if a.centers:
         centers = list(config.centers)
         for i, spec in _kv(a.centers, str).items():
@@ -168,7 +172,8 @@ def main():
         rate, lo, hi = fqjax.wilson_ci(int(every.sum()), every.size)
         success = np.asarray(r.success)
         first = np.where(success.any(1), success.argmax(1), -1)
-        row = dict(task=a.task, seed=seed, learners=a.learners, quantile=a.quantile, sets=a.sets, param=a.param, rule=a.rule, blocks=config.blocks,
+        row = dict(task=a.task, seed=seed, learners=a.learners, quantile=a.quantile, sets=a.sets, param=a.param, rule=a.rule, config=a.config,
+                   blocks=config.blocks,
                    centers_override=a.centers, envp=a.envp, undeclare=a.undeclare,
                    alpha_final=a.alpha_final, centers=config.centers, **facts,
                    test_all=rate, test_all_ci95=[lo, hi], test_success_per_run=float(suc.mean()),
