@@ -52,6 +52,23 @@ from test_user_env import Reach  # noqa: E402
 
 # -- a second user env, written for this study and tuned on by nobody -------------------
 
+class _GoalTask:
+    """What the study's goal-reaching user envs share: tests from random starts, and a
+    payoff of 1 - t / 2T once the goal (the terminal) is reached, 0 otherwise."""
+
+    def check_params(self, params):
+        pass
+
+    def test_start(self, index, key, params):
+        return self.random_start(key, params)
+
+    def payoff(self, state, params):
+        return jnp.where(state.done, 1.0 - 0.5 * state.t / self.max_steps, 0.0)
+
+    def success(self, state, params):
+        return state.done
+
+
 @struct.dataclass
 class ParkParams:
     accel: float = 1.0       # |acceleration| of PUSH_BACK / PUSH_FORWARD
@@ -68,7 +85,7 @@ class ParkState:
     done: jax.Array
 
 
-class Park:
+class Park(_GoalTask):
     """A double integrator (a cart with a throttle) must stop at the origin: inputs
     position and velocity, commands PUSH_BACK / COAST / PUSH_FORWARD; reward -1 per
     step (no reward range declared), terminal (a success) once |x| < tolerance and
@@ -84,15 +101,9 @@ class Park:
     def obs_bounds(self, params):
         return ((-1.5, 1.5), (-float("inf"), float("inf")))
 
-    def check_params(self, params):
-        pass
-
     def random_start(self, key, params):
         x = jax.random.uniform(key, (), minval=0.3, maxval=1.0)
         return jnp.where(jax.random.bernoulli(jax.random.fold_in(key, 1)), x, -x)
-
-    def test_start(self, index, key, params):
-        return self.random_start(key, params)
 
     def reset(self, start, key, noise, params):
         z = jnp.zeros((), jnp.float32)
@@ -110,11 +121,6 @@ class Park:
         new = ParkState(x=x, v=v, t=state.t + 1, done=done)
         return new, jnp.stack([x, v]), jnp.float32(-1.0), done
 
-    def payoff(self, state, params):
-        return jnp.where(state.done, 1.0 - 0.5 * state.t / self.max_steps, 0.0)
-
-    def success(self, state, params):
-        return state.done
 
 
 # -- a third user env, written to test a resolution rule (docs/defaults_study/README.md,
@@ -137,7 +143,7 @@ class SwingState:
     done: jax.Array
 
 
-class Swing:
+class Swing(_GoalTask):
     """A pendulum too weak to lift itself must be swung up: inputs angle from the
     bottom (wrapped to [-pi, pi]) and angular velocity, commands PUSH_LEFT / COAST /
     PUSH_RIGHT; reward -1 per step (no reward range declared), terminal (a success)
@@ -154,14 +160,8 @@ class Swing:
     def obs_bounds(self, params):
         return ((-math.pi, math.pi), (-8.0, 8.0))
 
-    def check_params(self, params):
-        pass
-
     def random_start(self, key, params):
         return jax.random.uniform(key, (), minval=-0.2, maxval=0.2)
-
-    def test_start(self, index, key, params):
-        return self.random_start(key, params)
 
     def reset(self, start, key, noise, params):
         z = jnp.zeros((), jnp.float32)
@@ -179,11 +179,6 @@ class Swing:
         new = SwingState(theta=theta, omega=omega, t=state.t + 1, done=done)
         return new, jnp.stack([theta, omega]), jnp.float32(-1.0), done
 
-    def payoff(self, state, params):
-        return jnp.where(state.done, 1.0 - 0.5 * state.t / self.max_steps, 0.0)
-
-    def success(self, state, params):
-        return state.done
 
 
 def make_task(name):
