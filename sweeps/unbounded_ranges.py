@@ -42,11 +42,16 @@ import numpy as np
 
 import fqjax
 from fqjax import defaults
+from fqjax.app.train_command import parse_sets    # fqjax train --sets, the same syntax
 from fqjax.env import derived
 
 
+#: sweeps/defaults_study.py's user envs (their trials last: run in lockstep).
+USER_ENVS = ("park", "reach", "swing")
+
+
 def _env(task, envp, undeclare):
-    if task in ("park", "reach", "swing") or "@" in task:
+    if task in USER_ENVS or "@" in task:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         import defaults_study                     # a script beside this one
         env = defaults_study.make_task(task)
@@ -143,8 +148,7 @@ def main():
         defaults.derived_quantiles = lambda env, params=None: q   # what default_config reads
     if a.alpha_final is not None:
         _alpha_decay(a.alpha_final)
-    sets = None if a.sets is None else tuple(int(n) for n in a.sets.split(","))
-    config = fqjax.default_config(env, sets_per_input=sets[0] if sets and len(sets) == 1 else sets,
+    config = fqjax.default_config(env, sets_per_input=parse_sets(a.sets),
                                   selection="optimistic",
                                   **({} if a.blocks is None else {"blocks": a.blocks}),
                                   **_kv(a.config, str))
@@ -155,7 +159,7 @@ def main():
             centers[int(i)] = tuple(float(np.float32(c)) for c in np.linspace(float(lo), float(hi), int(n)))
         config = dataclasses.replace(config, centers=tuple(centers))
     params = fqjax.default_params(config, env).replace(**_kv(a.param))
-    lasting = a.task.startswith("MountainCar") or a.task in ("park", "reach", "swing")
+    lasting = a.task.startswith("MountainCar") or a.task in USER_ENVS
     stepping = "lockstep" if lasting or a.alpha_final is not None else "lanes"
     facts = dict(fails_fast=derived.fails_fast(env),
                  probe_median_episode=derived.probe_median_episode(env), T=env.max_steps)
@@ -172,7 +176,8 @@ def main():
         rate, lo, hi = fqjax.wilson_ci(int(every.sum()), every.size)
         success = np.asarray(r.success)
         first = np.where(success.any(1), success.argmax(1), -1)
-        row = dict(task=a.task, seed=seed, learners=a.learners, quantile=a.quantile, sets=a.sets, param=a.param, rule=a.rule, config=a.config,
+        row = dict(task=a.task, seed=seed, learners=a.learners, quantile=a.quantile,
+                   sets=a.sets, param=a.param, rule=a.rule, config=a.config,
                    blocks=config.blocks,
                    centers_override=a.centers, envp=a.envp, undeclare=a.undeclare,
                    alpha_final=a.alpha_final, centers=config.centers, **facts,
