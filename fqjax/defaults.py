@@ -1,5 +1,10 @@
 """The defaults a task gets: :func:`default_config` and :func:`default_params`.
 
+``fqjax.default_config`` is :func:`fqjax.studies.resolution.default_config`: this
+module's, with the ``optimistic`` grid measured against the next coarser one by a
+small training run (the resolution pilot) where the budget rule has a choice. The
+function here stops at the budget rule (it trains nothing: the spec layer).
+
 For ``selection="optimistic"`` both derive what depends on the task from the env's
 declared facts (:mod:`fqjax.env.derived`: the partition resolution, the discount,
 the optimism, the q guard), so that the mode learns at its defaults on a task

@@ -21,7 +21,8 @@ scales alpha along a half cosine from 1 at the first trial to f at the last bloc
 otherwise); ``--facts`` prints the centres, the probe's median episode, whether
 random play fails fast, each input's coverage (the probe's 2.5-97.5% spread over the
 partition's width) and the grid cells random play visits, and stops. ``--sets N[,N]``
-sets the sets per input, ``--blocks B`` the protocol's blocks (the derived sets follow
+sets the sets per input (unset: the grid ``fqjax.default_config`` keeps, the
+resolution pilot's where it has a choice; the row records the pilot), ``--blocks B`` the protocol's blocks (the derived sets follow
 it), ``--config NAME=VALUE`` a Config field (``membership=trapezoid``), ``--param NAME=VALUE`` a learner number after the defaults are
 derived, ``--rule NAME=VALUE`` a constant of ``fqjax.env.derived`` before
 (``HORIZON_RANGE=(10.0,50.0)``). ``park``, ``reach`` and ``swing`` are sweeps/defaults_study.py's user envs. One JSON
@@ -148,10 +149,13 @@ def main():
         defaults.derived_quantiles = lambda env, params=None: q   # what default_config reads
     if a.alpha_final is not None:
         _alpha_decay(a.alpha_final)
-    config = fqjax.default_config(env, sets_per_input=parse_sets(a.sets),
-                                  selection="optimistic",
-                                  **({} if a.blocks is None else {"blocks": a.blocks}),
-                                  **_kv(a.config, str))
+    kw = dict(selection="optimistic", **({} if a.blocks is None else {"blocks": a.blocks}),
+              **_kv(a.config, str))
+    # no --sets: the grid fqjax.default_config keeps (the resolution pilot's, memoized)
+    pilot = None if a.sets is not None else fqjax.resolution_pilot(env, **kw)
+    if pilot is not None:
+        print(pilot.describe(), flush=True)
+    config = fqjax.default_config(env, sets_per_input=parse_sets(a.sets), **kw)
     if a.centers:
         centers = list(config.centers)
         for i, spec in _kv(a.centers, str).items():
@@ -185,7 +189,8 @@ def main():
                    passes_per_learner=np.bincount(suc.sum(1), minlength=suc.shape[1] + 1).tolist(),
                    first_success_trial_median=float(np.median(first[first >= 0])) if (first >= 0).any() else None,
                    payoff_last_block=float(r.block_mean("payoff").mean(0)[-1]),
-                   steps_per_learner=float(r.steps.sum(1).mean()), wall_s=time.perf_counter() - t0)
+                   steps_per_learner=float(r.steps.sum(1).mean()), wall_s=time.perf_counter() - t0,
+                   pilot=None if pilot is None else dataclasses.asdict(pilot))
         print(json.dumps(row), flush=True)
         with open(a.out, "a") as f:
             f.write(json.dumps(row) + "\n")

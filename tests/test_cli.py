@@ -43,7 +43,7 @@ def test_train_sets_choose_the_grid():
     from fqjax.app import cli, train_command
     for text, counts in (("2", (2, 2, 2)), ("2,4,3", (2, 4, 3))):
         args = cli.parser().parse_args(["train", "--sets", text])
-        _, config, _ = train_command._setup(args)
+        _, config, _, _ = train_command._setup(args)
         assert tuple(len(c) for c in config.centers) == counts
     args = cli.parser().parse_args(["train"])                 # chase-ball's own partitions
     assert train_command._setup(args)[1].num_rules == 27

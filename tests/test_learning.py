@@ -41,25 +41,28 @@ def _random_fcs(result, seed=0):
 # gain over random FCSs, and the share of best FCSs that succeed from every test start.
 # The gymnax tasks run at their defaults (``default_config(env, selection="optimistic")``
 # and ``default_params``: the partitions and numbers derived from the task, issue 23),
-# nothing set, so a regression of the derived defaults fails here.
+# nothing set, so a regression of the derived defaults fails here; ``sets`` is the grid
+# ``fqjax.default_config`` must give (the resolution pilot keeps the budget rule's on
+# each: MountainCar 6x6 at 89% of its 64 pilot learners against 34% at 4x4, CartPole
+# 3^4 at 98% against 66% at 2^4; Acrobot's 2^6 has nothing coarser).
 SMALL = {
     # 16 learners, 10 blocks: payoff 0.18 -> 0.85 at 64 learners (test_honoured).
-    "chase_ball": dict(env={}, config=dict(blocks=10), params={}, learners=16,
+    "chase_ball": dict(env={}, config=dict(blocks=10), params={}, learners=16, sets=(3, 3, 3),
                        rise=0.3, gain=0.25, every=0.5),
     # The paper's protocol at the derived defaults (81 rules, the velocities over the
     # probe's middle half, gamma 0.96, q_init 22.8, epsilon 0, re-test pick): measured
     # payoff 0.33 -> 1.00, test-payoff gain 0.97 (SE 0.005) over random FCSs, 15 of 16
     # succeed from all 10 starts (random FCSs 0).
-    "CartPole-v1": dict(env={}, config={}, params={}, learners=16,
+    "CartPole-v1": dict(env={}, config={}, params={}, learners=16, sets=(3,) * 4,
                         rise=0.5, gain=0.5, every=0.6),
     # Derived: 6 sets per input (36 rules), q_init -1 under -1 rewards, epsilon 0:
     # measured payoff 0 -> 0.25, gain 0.32 (SE 0.024), 15 of 16 from all 10 starts
     # (random FCSs 1 of 16).
-    "MountainCar-v0": dict(env={}, config={}, params={}, learners=16,
+    "MountainCar-v0": dict(env={}, config={}, params={}, learners=16, sets=(6, 6),
                            rise=0.1, gain=0.15, every=0.6),
     # Derived: 2 sets per input (64 rules instead of 729), q_init 0: measured payoff
     # 0.019 -> 0.48, gain 0.58 (SE 0.036), 14 of 16 from all 10 starts (random 1).
-    "Acrobot-v1": dict(env={}, config={}, params={}, learners=16,
+    "Acrobot-v1": dict(env={}, config={}, params={}, learners=16, sets=(2,) * 6,
                        rise=0.2, gain=0.2, every=0.6),
 }
 
@@ -77,6 +80,7 @@ def small_run(request):
     spec = SMALL[task]
     env = fqjax.make_env(task, **spec["env"])
     config = fqjax.default_config(env, selection="optimistic", **spec["config"])
+    assert tuple(len(c) for c in config.centers) == spec["sets"], (task, config.centers)
     params = fqjax.default_params(config, env).replace(**spec["params"])
     r = fqjax.train(0, config, params, spec["learners"], env)
     rand = _random_fcs(r)

@@ -11,6 +11,7 @@ import fqjax
 from fqjax.portable import deploy
 from fqjax.studies import tables as results
 from fqjax.studies import sweeps as sw
+from _optional import require
 
 
 @struct.dataclass
@@ -157,6 +158,18 @@ def test_deploy_runs_the_trained_fcs_in_numpy(trained, tmp_path):
     assert rows[0]["if"] == "offset is VERY_LOW" and rows[0]["then"] in fcs.commands
     # It learned to drive towards the target: RIGHT when far left, LEFT when far right.
     assert ctrl.command([-1.2]) == 2 and ctrl.command([1.2]) == 0
+
+
+def test_the_policy_figure_of_a_one_input_env(trained, tmp_path):
+    """``fqjax train``'s policy.png for a 1-input env: a band of commands along the
+    input. Catches: the band drawn with a colour array one row short of its y edges
+    (matplotlib 3.11 refuses it, and ``fqjax train --env`` a 1-input env stopped
+    after writing its results)."""
+    require("matplotlib")
+    from fqjax.app.figures import policy_map
+    fqjax.save_fcs(tmp_path / "fcs.json", trained, 3)
+    policy_map(tmp_path / "policy.png", deploy.load(tmp_path / "fcs.json"))
+    assert (tmp_path / "policy.png").stat().st_size > 1000
 
 
 def test_sweep_over_a_registered_env(tmp_path):

@@ -124,7 +124,8 @@ def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
         xs = np.linspace(*span(0), 400)
         cmd = ctrl.command(xs[:, None].astype(np.float32))
         fig, ax = plt.subplots(figsize=(7, 2))
-        ax.pcolormesh(xs, [0, 1], cmd[None], cmap="tab10", vmin=-0.5, vmax=9.5, shading="auto")
+        ax.pcolormesh(xs, [0, 1], np.vstack([cmd, cmd]), cmap="tab10", vmin=-0.5, vmax=9.5,
+                      shading="nearest")      # (a band: C, X and Y the same shape)
         ax.set(xlabel=fcs.inputs[0], yticks=[], title=title)
         save(fig, path)
         plt.close(fig)

@@ -15,7 +15,7 @@ import jaxlib
 import numpy as np
 
 from fqjax import files
-from fqjax.defaults import default_config, default_params
+from fqjax.defaults import default_params
 from fqjax.env.registry import make_env, spec
 from fqjax.learner.rollout import jit_test_run
 from fqjax.population.evaluate import evaluate, warm_evaluate
@@ -26,6 +26,8 @@ from fqjax.results.fcs import save_fcs
 from fqjax.results.representative import representative
 from fqjax.results.rollout import test_key
 from fqjax.studies import stats
+from fqjax.studies.resolution import (PILOT_LEARNERS, default_config, grid, pilot_grids,
+                                      resolution_pilot)
 from fqjax.studies.seeds import parse_assignments
 from fqjax.version import __version__
 
@@ -73,7 +75,7 @@ def start_label(env, i):
 
 def run(args) -> int:
     """The whole command; returns its exit code."""
-    env, config, params = _setup(args)
+    env, config, params, pilot = _setup(args)
     out = Path(args.out)
     camera = (f", camera={'on' if bool(params.env.camera) else 'off'}"
               if hasattr(params.env, "camera") else "")
@@ -93,7 +95,7 @@ def run(args) -> int:
     t3 = time.perf_counter()
     rep = representative(test_pay, test_suc)
     summary = _summary(args, env, config, params, figures, rep, wall, test_s, stats_s,
-                       int(result.steps.sum()))
+                       int(result.steps.sum()), pilot)
     written = _write_run(out, result, env, figures, summary, test_pay, test_suc, rep)
     written += _figures(out, result, env, figures, rep, args.learners)
     files_s = time.perf_counter() - t3
@@ -108,16 +110,25 @@ def run(args) -> int:
 def _setup(args):
     """The env, config and params the flags ask for."""
     env = make_env(args.env)
-    config = default_config(env, parse_sets(args.sets), selection=args.selection,
-                            blocks=args.blocks,
-                            trials_per_block=args.trials_per_block,
-                            **({} if args.best is None else {"best": args.best}))
+    sets = parse_sets(args.sets)
+    kw = dict(selection=args.selection, blocks=args.blocks,
+              trials_per_block=args.trials_per_block,
+              **({} if args.best is None else {"best": args.best}))
+    config = default_config(env, sets, pilot=False, **kw)      # names a bad flag first
+    pilot = None
+    grids = pilot_grids(env, **kw) if sets is None and args.selection == "optimistic" else None
+    if grids is not None:                                      # optimistic picks its grid
+        print(f"resolution pilot: {PILOT_LEARNERS} learners at {grid(grids[0])} (derived) and "
+              f"{grid(grids[1])} ...", flush=True)
+        pilot = resolution_pilot(env, **kw)
+        print(pilot.describe(), flush=True)
+        config = default_config(env, sets, **kw)
     params = default_params(config, env)
     if args.no_camera:
         if not hasattr(params.env, "camera"):
             raise ValueError(f"--no-camera is a chase-ball option; {env.name} has no camera")
         params = params.replace(env=params.env.replace(camera=False))
-    return env, config, parse_set(args.set, params)
+    return env, config, parse_set(args.set, params), pilot
 
 
 def _progress(config):
@@ -213,7 +224,8 @@ def _print_results(result, env, figures, wall):
           f"compile included)")
 
 
-def _summary(args, env, config, params, figures, rep, wall, test_s, stats_s, steps) -> dict:
+def _summary(args, env, config, params, figures, rep, wall, test_s, stats_s, steps,
+             pilot=None) -> dict:
     """summary.json: the command, versions, settings, the test's rates, the times."""
     block_pay, both_ci = figures["block_pay"], figures["both_ci"]
     return {
@@ -229,6 +241,7 @@ def _summary(args, env, config, params, figures, rep, wall, test_s, stats_s, ste
         "final_block_payoff": {"mean": float(block_pay[0][-1]),
                                "ci95": [float(block_pay[1][-1]), float(block_pay[2][-1])]},
         "wall_s": wall, "test_s": test_s, "stats_s": stats_s, "live_learner_steps": steps,
+        "resolution_pilot": None if pilot is None else dataclasses.asdict(pilot),
     }
 
 

@@ -27,7 +27,10 @@ step sizes             ``alpha = 0.2``, ``lambda = 0.9``
 sets per input         ``m = (0.4 N / K)^(1/d)``; the nearest count, the nearest
                        *even* count where ``d <= 2``; within [2, 6]; the same on
                        every input (an env's own partitions, ``env.default_centers``,
-                       come first)
+                       come first); then ``fqjax.default_config`` measures it
+                       against the next coarser grid (:func:`coarser_sets`) by a
+                       small training run, the resolution pilot
+                       (:mod:`fqjax.studies.resolution`), and keeps the better
 unbounded inputs       the probe's 25-75% quantiles where random play fails fast
                        (its median episode ends at a terminal in fewer than
                        ``T / 4`` steps: its spread is a falling system's, wider
@@ -81,7 +84,10 @@ def derived_sets(env, trials: int) -> tuple[int, ...]:
     against 35-39% at 4), while two users' envs written for the study want 4 (a
     double integrator's stop: 95-97% against 45-48%; a pendulum swing-up: 92-94%
     against 7-8%), and no fact of the env or the probe found so far tells them
-    apart."""
+    apart. So this is the budget's proposal: ``fqjax.default_config`` trains a small
+    population at it and at :func:`coarser_sets` and keeps the better
+    (:mod:`fqjax.studies.resolution`); ``fqjax.defaults.default_config`` (and
+    ``fqjax.default_config(..., pilot=False)``) stop at this rule."""
     d, k = len(env.obs_names), len(env.command_names)
     m = (PAIRS_PER_TRIAL * trials / k) ** (1.0 / d)
     n = 2 * max(1, round(m / 2)) if d <= EVEN_SETS_MAX_INPUTS else round(m)
@@ -89,6 +95,16 @@ def derived_sets(env, trials: int) -> tuple[int, ...]:
     while n > SETS_RANGE[0] and n ** d > MAX_RULES:
         n -= 1
     return (n,) * d
+
+
+def coarser_sets(sets: tuple[int, ...]) -> tuple[int, ...] | None:
+    """The next coarser grid than ``sets`` (one of :func:`derived_sets`' grids) by
+    the same rule: 2 fewer sets per input where the grid has at most 2 inputs (an
+    even count), else 1 fewer; None below ``SETS_RANGE[0]``. The resolution pilot
+    (:mod:`fqjax.studies.resolution`) tries it beside the derived grid."""
+    step = 2 if len(sets) <= EVEN_SETS_MAX_INPUTS else 1
+    n = sets[0] - step
+    return None if n < SETS_RANGE[0] else (n,) * len(sets)
 
 
 def derived_quantiles(env, params=None) -> tuple[float, float]:

@@ -47,7 +47,7 @@ def _base_value(key, set_kw, env="chase_ball"):
     """The base configuration's value of ``key`` (``set_kw``'s, or the default)."""
     if key in set_kw:
         return set_kw[key]
-    from fqjax.defaults import default_config
+    from fqjax.studies.resolution import default_config
     from fqjax.env.registry import make_env
     env_obj = make_env(env)
     fields = {f.name for f in dataclasses.fields(Config)}

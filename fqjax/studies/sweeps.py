@@ -47,7 +47,8 @@ import numpy as np
 
 from fqjax import files
 from fqjax.config import MODES, Config, Params, validate_params
-from fqjax.defaults import default_config, default_params
+from fqjax.defaults import default_params
+from fqjax.studies.resolution import default_config
 from fqjax.env.registry import make_env
 from fqjax.env.registry import spec as env_spec
 from fqjax.population.evaluate import evaluate
@@ -220,17 +221,20 @@ def _random_points(doc: dict, source: str, seed: int) -> list:
     return points
 
 
-def _configuration(point: dict, source: str, env, base):
+def _configuration(point: dict, source: str, env, base, pilot=False):
     """A point's (Config, Params): the configuration first; then its own default
     params (a selection mode may have defaults of its own), the file's [params], and
-    the point's numbers; all checked."""
+    the point's numbers; all checked. ``pilot``: an ``optimistic`` configuration's
+    grid by the resolution pilot (:mod:`fqjax.studies.resolution`), as
+    ``fqjax.default_config`` gives it."""
     base_config, base_kw, base_params, overrides = base
     kw = dict(base_kw)
     for k, v in point.items():
         if k in CONFIG_FIELDS:
             _apply(kw, base_params, k, v, f"{source}: [[grid]] {k} = {v!r}")
     try:            # the configuration's own default partitions (they follow its selection)
-        config = base_config.replace(**kw) if "centers" in kw else default_config(env, **kw)
+        config = (base_config.replace(**kw) if "centers" in kw
+                  else default_config(env, pilot=pilot, **kw))
     except (ValueError, TypeError) as err:
         raise SweepError(f"{source}: configuration {point}: {err}") from None
     params = default_params(config, env)
@@ -246,14 +250,21 @@ def _configuration(point: dict, source: str, env, base):
     return config, params
 
 
-def parse(text: str, source: str = "<string>") -> Sweep:
-    """Parses and checks a sweep file's text (no compilation)."""
+def parse(text: str, source: str = "<string>", pilot: bool = True) -> Sweep:
+    """Parses and checks a sweep file's text; then an ``optimistic`` configuration at
+    its default partitions gets its grid from the resolution pilot (a small training
+    run per such configuration, memoized; the only compilation here, and only after
+    every configuration is checked). ``pilot=False``: the budget rule's grid, nothing
+    trained (a check of the file alone)."""
     doc = _document(text, source)
     head, seeds, chunk, env = _head(doc, source)
     base = _base(doc, source, env)
     points = _grid_points(doc, source) + _random_points(doc, source, head.get("seed", 0))
-    configs = [(cid, point, *_configuration(point, source, env, base))
+    configs = [(cid, point, *_configuration(point, source, env, base))   # all checked first
                for cid, point in enumerate(points)]
+    if pilot:
+        configs = [(cid, point, *_configuration(point, source, env, base, pilot=True))
+                   for cid, point in enumerate(points)]
     return Sweep(name=head.get("name", Path(source).stem), seeds=seeds, seed=head.get("seed", 0),
                  chunk=chunk, configs=configs, source=text, env=env)
 

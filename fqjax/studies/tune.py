@@ -308,7 +308,7 @@ def parse(text: str, source: str = "<string>") -> Tune:
     spec = _spec(doc, _head(doc, source), text, source)
     config, params = spec.config, spec.params
     try:
-        base = sweeps.parse(sweep_text(spec, spec.name, 1, spec.seed), source)
+        base = sweeps.parse(sweep_text(spec, spec.name, 1, spec.seed), source, pilot=False)
     except SweepError as err:
         raise TuneError(str(err)) from None
     _, _, base_config, base_params = base.configs[0]
@@ -324,7 +324,8 @@ def parse(text: str, source: str = "<string>") -> Tune:
     for key, d in spec.search.items():
         probes += [{key: v} for v in d.get("choices", [d.get("low"), d.get("high")])]
     try:
-        sweeps.parse(sweep_text(spec, spec.name, 1, spec.seed, probes), f"{source}: [search]")
+        sweeps.parse(sweep_text(spec, spec.name, 1, spec.seed, probes), f"{source}: [search]",
+                     pilot=False)
     except SweepError as err:
         raise TuneError(str(err)) from None
     make_sampler(spec, 0)

@@ -1,0 +1,127 @@
+"""The resolution pilot (``fqjax/studies/resolution.py``): ``fqjax.default_config``
+measures the ``optimistic`` mode's grid on the env where the budget rule has a coarser
+alternative, keeps the better, and names a bad argument before anything trains.
+
+The gymnax tasks keep their budget grids through it (MountainCar-v0 6x6, CartPole-v1
+3^4): ``tests/test_learning.py`` checks the grid each learns at.
+"""
+import functools
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fqjax
+from fqjax.studies import resolution
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@functools.cache
+def _study_envs():
+    """sweeps/defaults_study.py (its user envs: a double integrator's stop, a swing-up)."""
+    spec = importlib.util.spec_from_file_location("defaults_study",
+                                                  ROOT / "sweeps" / "defaults_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("defaults_study", mod)      # (its dataclasses look it up)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture
+def no_training(monkeypatch):
+    """Fails the test if a pilot would train."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("a resolution pilot ran")
+    monkeypatch.setattr(resolution, "_run_pilot", refuse)
+    monkeypatch.setattr(resolution, "_MEMO", {})
+
+
+def test_a_user_env_that_wants_a_coarser_grid_gets_it_and_learns():
+    """Park (2 inputs, 3 commands): the budget rule's 6x6 passes all test starts for
+    about half the learners, 4x4 for 94-95% (docs/defaults_study/README.md,
+    "Resolution"); the pilot keeps 4x4, and 64 other learners at the defaults it gives
+    learn: measured 57 of 64 (89%) pass all 10 test starts on seed 0 (2-core AMD EPYC;
+    93.8/95.3% on seeds 100/101); the bar, 80%, sits 4-5 standard errors below
+    the study's 94% and far above the 6x6 grid's 47-52%.
+
+    Catches: the pilot keeping the worse grid (a comparison flipped, the shares of
+    the wrong candidate), or the public default_config ignoring what it measured."""
+    park = _study_envs().Park()
+    pilot = fqjax.resolution_pilot(park)
+    assert pilot.candidates == ((6, 6), (4, 4)) and pilot.sets == (4, 4), pilot
+    assert pilot.shares[1] >= 0.8 and pilot.shares[1] > pilot.shares[0] + 0.2, pilot
+    assert pilot.learners == resolution.PILOT_LEARNERS
+    config = fqjax.default_config(park, selection="optimistic")
+    assert tuple(len(c) for c in config.centers) == (4, 4)
+    again = _study_envs().Park()                      # another object of the same env
+    assert fqjax.resolution_pilot(again) is pilot     # memoized on what the env is
+    r = fqjax.train(0, config, fqjax.default_params(config, park), 64, park)
+    _, suc = fqjax.evaluate(r)
+    assert suc.all(axis=1).mean() >= 0.8, suc.all(axis=1).mean()
+
+
+def test_the_pilot_runs_only_where_there_is_a_choice(no_training):
+    """No pilot for other modes, given sets or centres, an env's own partitions, a
+    grid already at the coarsest count, or ``pilot=False`` (the budget rule's grid)."""
+    park = _study_envs().Park()
+    assert len(fqjax.default_config(park, selection="egreedy").centers[0]) == 3
+    assert len(fqjax.default_config(park, 6, selection="optimistic").centers[0]) == 6
+    assert len(fqjax.default_config(park, selection="optimistic", pilot=False).centers[0]) == 6
+    centers = ((-1.0, 0.0, 1.0), (-1.0, 1.0))
+    assert fqjax.default_config(park, selection="optimistic", centers=centers).centers == centers
+    assert fqjax.default_config("chase_ball", selection="optimistic").num_rules == 27
+    assert fqjax.resolution_pilot("chase_ball") is None
+    # 3 blocks x 10 trials: the budget rule gives 2x2 already, nothing coarser
+    assert resolution.pilot_grids(park, blocks=3) is None
+    assert fqjax.default_config(park, selection="optimistic", blocks=3).num_rules == 4
+    assert resolution.pilot_grids(park) == ((6, 6), (4, 4))
+
+
+def test_bad_arguments_are_named_before_a_pilot_trains(no_training):
+    park = _study_envs().Park()
+    with pytest.raises(ValueError, match="blocks"):
+        fqjax.default_config(park, selection="optimistic", blocks=0)
+    with pytest.raises(ValueError, match="selection"):
+        fqjax.default_config(park, selection="optimistc")
+    with pytest.raises(TypeError):
+        fqjax.default_config(park, selection="optimistic", no_such_field=1)
+
+
+def test_the_memo_tells_envs_and_settings_apart():
+    """The memo key follows the env's numbers and the settings, not the object."""
+    mod = _study_envs()
+    a, b = mod.Park(), mod.Park()
+    key = resolution._memo_key
+    base = {"selection": "optimistic"}
+    assert key(a, base) == key(b, base)
+    b.params = b.params.replace(accel=np.float32(0.5))
+    assert key(a, base) != key(b, base)
+    assert key(a, base) != key(a, {**base, "blocks": 20})
+    assert key(a, base) != key(mod.Swing(), base)
+
+
+def test_a_sweep_gets_the_pilots_grid_after_every_point_is_checked(monkeypatch):
+    """A sweep's ``optimistic`` configuration at default partitions runs at the grid
+    ``fqjax.default_config`` gives (the pilot's); a bad point is named before any pilot
+    runs."""
+    mod = _study_envs()
+    fqjax.register_env("park-resolution-test", mod.Park)
+    calls = []
+
+    def fake(env, overrides, candidates):
+        calls.append(candidates)
+        return resolution.Pilot(sets=candidates[1], candidates=candidates, shares=(0.5, 0.9),
+                                learners=resolution.PILOT_LEARNERS, seconds=0.0)
+    monkeypatch.setattr(resolution, "_run_pilot", fake)
+    monkeypatch.setattr(resolution, "_MEMO", {})
+    head = '[sweep]\nseeds = 2\nenv = "park-resolution-test"\n[config]\nselection = "optimistic"\n'
+    with pytest.raises(fqjax.SweepError, match="alpha"):
+        fqjax.parse_sweep(head + "[[grid]]\nalpha = [0.1, -1.0]\n")
+    assert calls == []
+    sweep = fqjax.parse_sweep(head + "[[grid]]\nalpha = [0.1, 0.2]\n")
+    assert calls == [((6, 6), (4, 4))]                    # one pilot for both points
+    for _, _, config, _ in sweep.configs:
+        assert tuple(len(c) for c in config.centers) == (4, 4)
