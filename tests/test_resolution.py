@@ -90,9 +90,28 @@ def test_bad_arguments_are_named_before_a_pilot_trains(no_training):
         fqjax.default_config(park, selection="optimistic", no_such_field=1)
 
 
-def test_the_memo_tells_envs_and_settings_apart():
-    """The memo key follows the env's numbers and the settings, not the object."""
+def _fake_pilot(calls):
+    def fake(env, overrides, candidates):
+        calls.append(candidates)
+        return resolution.Pilot(sets=candidates[1], candidates=candidates, shares=(0.5, 0.9),
+                                learners=resolution.PILOT_LEARNERS, seconds=0.0)
+    return fake
+
+
+def test_the_memo_tells_envs_and_settings_apart(monkeypatch):
+    """The memo key follows the env's numbers, its partitions and the settings, not
+    the object: the same env again runs no pilot; another declared range does."""
     mod = _study_envs()
+    calls = []
+    monkeypatch.setattr(resolution, "_run_pilot", _fake_pilot(calls))
+    monkeypatch.setattr(resolution, "_MEMO", {})
+    fqjax.resolution_pilot(mod.Park())
+    fqjax.resolution_pilot(mod.Park())
+    assert len(calls) == 1
+    wide = mod.Park()
+    wide.obs_bounds = lambda params: ((-3.0, 3.0), (-np.inf, np.inf))
+    fqjax.resolution_pilot(wide)
+    assert len(calls) == 2
     a, b = mod.Park(), mod.Park()
     key = resolution._memo_key
     base = {"selection": "optimistic"}
@@ -110,12 +129,7 @@ def test_a_sweep_gets_the_pilots_grid_after_every_point_is_checked(monkeypatch):
     mod = _study_envs()
     fqjax.register_env("park-resolution-test", mod.Park)
     calls = []
-
-    def fake(env, overrides, candidates):
-        calls.append(candidates)
-        return resolution.Pilot(sets=candidates[1], candidates=candidates, shares=(0.5, 0.9),
-                                learners=resolution.PILOT_LEARNERS, seconds=0.0)
-    monkeypatch.setattr(resolution, "_run_pilot", fake)
+    monkeypatch.setattr(resolution, "_run_pilot", _fake_pilot(calls))
     monkeypatch.setattr(resolution, "_MEMO", {})
     head = '[sweep]\nseeds = 2\nenv = "park-resolution-test"\n[config]\nselection = "optimistic"\n'
     with pytest.raises(fqjax.SweepError, match="alpha"):

@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+# The budget rule's grid, not fqjax.default_config's resolution pilot: a benchmark times
+# the trainer on a fixed program, not a choice of grid (docs/defaults_study, the pilot).
 from fqjax.defaults import default_config, default_params
 from fqjax.env.registry import make_env
 from fqjax.files import write_json

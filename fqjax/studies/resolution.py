@@ -77,6 +77,12 @@ def _candidates(env, sets_per_input, overrides):
     return config, (None if coarser is None else (sets, coarser))
 
 
+def _centers(env, overrides, candidates):
+    """Each candidate grid's partitions (part of the memo key: they carry the env's
+    declared ranges and its probe, which its numbers alone may not)."""
+    return tuple(defaults.default_config(env, sets, **overrides).centers for sets in candidates)
+
+
 def pilot_grids(env, **overrides) -> tuple[tuple[int, ...], tuple[int, ...]] | None:
     """The grids :func:`resolution_pilot` would try for ``env`` and ``overrides`` (the
     derived one, the coarser one), or None where it does not apply."""
@@ -90,7 +96,8 @@ def resolution_pilot(env, **overrides) -> Pilot | None:
     ``optimistic`` mode), and returns what it measured (:class:`Pilot`); None where
     the pilot does not apply (a mode other than ``optimistic``, centres given, the
     env's own partitions, or no coarser grid than the derived one). Memoized per env
-    (its class, name, trial length, inputs, commands and numbers) and settings."""
+    (its class, name, trial length, inputs, commands, numbers and the candidates'
+    partitions) and settings."""
     env = resolve(env)
     overrides = {"selection": "optimistic", **overrides}
     _, candidates = _candidates(env, None, overrides)
@@ -99,7 +106,7 @@ def resolution_pilot(env, **overrides) -> Pilot | None:
 
 def _pilot(env, overrides, candidates) -> Pilot:
     overrides = {"selection": "optimistic", **overrides}
-    key = _memo_key(env, overrides)
+    key = (_memo_key(env, overrides), _centers(env, overrides, candidates))
     if key not in _MEMO:
         _MEMO[key] = _run_pilot(env, overrides, candidates)
     return _MEMO[key]
