@@ -22,6 +22,10 @@ the same keys); a seed passes when all 10 succeed.
 test runs at each stop; the last stop is the test above, bit for bit), the JSON's
 ``curve``: success from all 10 starts against env steps per seed.
 
+``--lam 0 --alpha A --max-steps 5000 --trials 500`` is the book's Fig. 10.2 setting
+(one-step semi-gradient Sarsa, alpha = A / 8, no time limit to speak of; docs/gymnax.md
+compares it with a public reproduction of the figure).
+
 ``--compare RESULT`` (a saved ``fqjax train`` run of the same task) adds the fuzzy
 learner's figures to the JSON and draws both steps-per-episode curves (the form of
 the book's Fig. 10.2) next to OUT as a PNG.
@@ -68,13 +72,15 @@ def tile_coder(ranges):
     return len(pairs) * TILINGS * per_tiling, len(pairs) * TILINGS, active
 
 
-def make_run(env, trials, test_runs=10, test_every=None):
+def make_run(env, trials, test_runs=10, test_every=None, lam=LAMBDA, alpha_total=ALPHA):
+    """The jitted, seed-vmapped run (lam: the trace decay; alpha_total: the step size
+    over all active tiles, the book's 0.5 of "alpha = 0.5 / 8")."""
     params = env.params
     config = fqjax.default_config(env, 2)                       # its centres: each input's range
     ranges = [(c[0], c[-1]) for c in config.centers]
     n_feat, n_active, active = tile_coder(ranges)
     k = len(env.command_names)
-    alpha = ALPHA / n_active
+    alpha = alpha_total / n_active
     n_noise = getattr(env, "noise_size", 0)
     n_reset = getattr(env, "reset_noise_size", 0)
     T = env.max_steps
@@ -110,7 +116,7 @@ def make_run(env, trials, test_runs=10, test_every=None):
             a2 = greedy(q2, k_tie)
             target = r + jnp.where(term, 0.0, GAMMA * q2[a2])
             delta = target - q_of(w, idx)[a]
-            e = GAMMA * LAMBDA * e
+            e = GAMMA * lam * e
             e = e.at[a, idx].set(1.0)                            # replacing traces
             live = ~done
             w = jnp.where(live, w + alpha * delta * e, w)
@@ -172,6 +178,10 @@ def main():
     ap.add_argument("--test-every", type=int, default=None, metavar="K",
                     help="also test after every K trials (the curve of success against "
                          "env steps); K divides --trials")
+    ap.add_argument("--lam", type=float, default=LAMBDA,
+                    help="the trace decay (0: one-step Sarsa, the book's Fig. 10.2)")
+    ap.add_argument("--alpha", type=float, default=ALPHA,
+                    help="the step size over all active tiles (0.5: alpha = 0.5 / 8 a tiling)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--compare", default=None, metavar="RESULT",
                     help="a saved fqjax run (result.npz) of the same task to draw beside")
@@ -179,7 +189,8 @@ def main():
     env = fqjax.make_env(a.task, **({} if a.max_steps is None else {"max_steps": a.max_steps}))
     if a.test_every is not None and (a.test_every < 1 or a.trials % a.test_every):
         raise SystemExit(f"--test-every {a.test_every} must divide --trials {a.trials}")
-    run, n_feat, n_active = make_run(env, a.trials, test_every=a.test_every)
+    run, n_feat, n_active = make_run(env, a.trials, test_every=a.test_every, lam=a.lam,
+                                     alpha_total=a.alpha)
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.seeds)
     t0 = time.perf_counter()
     steps, success, tests = jax.block_until_ready(run(keys))
@@ -191,12 +202,13 @@ def main():
     row = {"task": a.task, "method": "tile-coded Sarsa(lambda)", "seeds": a.seeds,
            "seed": a.seed, "trials": a.trials, "max_steps": env.max_steps,
            "features_per_command": n_feat, "active_tiles": n_active,
-           "alpha": ALPHA / n_active, "lambda": LAMBDA, "gamma": GAMMA,
+           "alpha": a.alpha / n_active, "lambda": a.lam, "gamma": GAMMA,
            "test_all": rate, "test_all_ci95": [lo, hi],
            "test_success_per_run": float(test.mean()),
            "success_last_block": float(success[:, -10:].mean()),
            "steps_per_learner": float(steps.sum(1).mean()),
-           "steps_per_trial_mean": steps.mean(0).tolist(), "wall_s": wall}
+           "steps_per_trial_mean": steps.mean(0).tolist(),
+           "trials_at_time_limit": int((steps >= env.max_steps).sum()), "wall_s": wall}
     if a.test_every:
         every_k = a.test_every
         row["curve"] = [
