@@ -5,7 +5,8 @@ and, at small scale, a user env learning at its derived defaults.
 
 The rules' own values are read from ``fqjax.defaults.default_config`` (the budget
 rule's grid, what ``fqjax.default_config`` gives with ``pilot=False``), so that no
-resolution pilot trains here; the pilot and the grids it keeps:
+resolution pilot trains for them; only the last test, a user env learning at the
+public defaults, runs one. The pilot and the grids it keeps:
 ``tests/test_resolution.py``. (The gymnax tasks learning at their derived defaults:
 ``tests/test_learning.py``.)
 """
@@ -283,6 +284,7 @@ def test_a_user_env_learns_at_its_derived_defaults():
     which puts a centre on the target: 0% with 3 or 5 sets)."""
     env = Reach()
     config = fqjax.default_config(env, selection="optimistic")
+    assert tuple(len(c) for c in config.centers) == (6,)     # the pilot keeps 6 (a tie with 4)
     r = fqjax.train(0, config, fqjax.default_params(config, env), 64, env)
     _, suc = fqjax.evaluate(r)
     assert suc.all(axis=1).mean() >= 0.9, suc.all(axis=1).mean()

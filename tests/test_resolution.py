@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import fqjax
+from _optional import require
 from fqjax.studies import resolution
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,27 +100,42 @@ def _fake_pilot(calls):
 
 
 def test_the_memo_tells_envs_and_settings_apart(monkeypatch):
-    """The memo key follows the env's numbers, its partitions and the settings, not
-    the object: the same env again runs no pilot; another declared range does."""
+    """The memo follows what the outcome depends on, not the object: the same env and
+    settings again (another object, the wrapper, a default spelt out) run no pilot;
+    other numbers, settings, declared ranges, envs or test starts do."""
     mod = _study_envs()
     calls = []
     monkeypatch.setattr(resolution, "_run_pilot", _fake_pilot(calls))
     monkeypatch.setattr(resolution, "_MEMO", {})
     fqjax.resolution_pilot(mod.Park())
     fqjax.resolution_pilot(mod.Park())
+    fqjax.default_config(mod.Park(), selection="optimistic")
+    fqjax.default_config(mod.Park(), selection="optimistic", blocks=30)
     assert len(calls) == 1
+    accel = mod.Park()
+    accel.params = accel.params.replace(accel=0.5)
+    fqjax.resolution_pilot(accel)
+    assert len(calls) == 2
+    fqjax.resolution_pilot(mod.Park(), blocks=20)
+    assert len(calls) == 3
+    fqjax.resolution_pilot(mod.Swing())
+    assert len(calls) == 4
     wide = mod.Park()
     wide.obs_bounds = lambda params: ((-3.0, 3.0), (-np.inf, np.inf))
     fqjax.resolution_pilot(wide)
+    assert len(calls) == 5
+
+
+def test_the_memo_tells_a_gymnax_envs_test_starts_apart(monkeypatch):
+    require("gymnax")
+    calls = []
+    monkeypatch.setattr(resolution, "_run_pilot", _fake_pilot(calls))
+    monkeypatch.setattr(resolution, "_MEMO", {})
+    fqjax.resolution_pilot(fqjax.make_env("MountainCar-v0"))
+    fqjax.resolution_pilot(fqjax.make_env("MountainCar-v0"))
+    assert len(calls) == 1
+    fqjax.resolution_pilot(fqjax.make_env("MountainCar-v0", num_test_starts=3))
     assert len(calls) == 2
-    a, b = mod.Park(), mod.Park()
-    key = resolution._memo_key
-    base = {"selection": "optimistic"}
-    assert key(a, base) == key(b, base)
-    b.params = b.params.replace(accel=np.float32(0.5))
-    assert key(a, base) != key(b, base)
-    assert key(a, base) != key(a, {**base, "blocks": 20})
-    assert key(a, base) != key(mod.Swing(), base)
 
 
 def test_a_sweep_gets_the_pilots_grid_after_every_point_is_checked(monkeypatch):
@@ -139,3 +155,34 @@ def test_a_sweep_gets_the_pilots_grid_after_every_point_is_checked(monkeypatch):
     assert calls == [((6, 6), (4, 4))]                    # one pilot for both points
     for _, _, config, _ in sweep.configs:
         assert tuple(len(c) for c in config.centers) == (4, 4)
+
+
+def test_a_sweep_folder_keeps_its_grids(monkeypatch, tmp_path):
+    """A sweep folder records each configuration's partitions (grids.json); a resume
+    on other grids (the pilot choosing otherwise) is refused, and so is a folder
+    started before the pilot (chunks, no grids.json) whose optimistic configuration
+    would now change grid. ``fqjax report`` reads the recorded grids, training no
+    pilot."""
+    from fqjax.studies import sweeps
+    mod = _study_envs()
+    fqjax.register_env("park-resolution-test", mod.Park)
+    monkeypatch.setattr(resolution, "_MEMO", {})
+    calls = []
+    monkeypatch.setattr(resolution, "_run_pilot", _fake_pilot(calls))     # keeps 4x4
+    text = ('[sweep]\nseeds = 2\nenv = "park-resolution-test"\n[config]\n'
+            'selection = "optimistic"\n[[grid]]\nalpha = [0.1, 0.2]\n')
+    coarse = fqjax.parse_sweep(text)
+    sweeps._open_folder(tmp_path / "a", coarse, 1)
+    sweeps._open_folder(tmp_path / "a", coarse, 1)                # the same grids: fine
+    got = sweeps.recorded(tmp_path / "a", text, "sweep.toml")
+    assert [len(c.centers[0]) for _, _, c, _ in got.configs] == [4, 4]
+    budget = fqjax.parse_sweep(text, pilot=False)                   # 6x6, as another choice
+    with pytest.raises(fqjax.SweepError, match="grids.json differs"):
+        sweeps._open_folder(tmp_path / "a", budget, 1)
+    old = tmp_path / "old"
+    (old / "chunks").mkdir(parents=True)
+    (old / "chunks" / "g000_c00000.csv").write_text("config_id\n")
+    with pytest.raises(fqjax.SweepError, match="before the resolution pilot"):
+        sweeps._open_folder(old, coarse, 1)
+    sweeps._open_folder(old, budget, 1)                             # its own grids: fine
+    assert len(calls) == 1

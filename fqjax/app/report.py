@@ -126,7 +126,8 @@ def _train_data(folder: Path) -> dict:
 
 def _sweep_data(folder: Path, retrain: bool = True) -> dict:
     from fqjax.studies import sweeps
-    spec = sweeps.parse((folder / "sweep.toml").read_text(), str(folder / "sweep.toml"))
+    spec = sweeps.recorded(folder, (folder / "sweep.toml").read_text(),   # trains no pilot
+                           str(folder / "sweep.toml"))
     manifest = json.loads((folder / "manifest.json").read_text())
     summary = _read_csv(folder / "summary.csv")
     curves = _read_csv(folder / "curves.csv")

@@ -115,6 +115,12 @@ def _setup(args):
               trials_per_block=args.trials_per_block,
               **({} if args.best is None else {"best": args.best}))
     config = default_config(env, sets, pilot=False, **kw)      # names a bad flag first
+    params = default_params(config, env)                       # (they do not follow the grid)
+    if args.no_camera:
+        if not hasattr(params.env, "camera"):
+            raise ValueError(f"--no-camera is a chase-ball option; {env.name} has no camera")
+        params = params.replace(env=params.env.replace(camera=False))
+    params = parse_set(args.set, params)                       # a bad --set before any pilot
     pilot = None
     grids = pilot_grids(env, **kw) if sets is None and args.selection == "optimistic" else None
     if grids is not None:                                      # optimistic picks its grid
@@ -123,12 +129,7 @@ def _setup(args):
         pilot = resolution_pilot(env, **kw)
         print(pilot.describe(), flush=True)
         config = default_config(env, sets, **kw)
-    params = default_params(config, env)
-    if args.no_camera:
-        if not hasattr(params.env, "camera"):
-            raise ValueError(f"--no-camera is a chase-ball option; {env.name} has no camera")
-        params = params.replace(env=params.env.replace(camera=False))
-    return env, config, parse_set(args.set, params), pilot
+    return env, config, params, pilot
 
 
 def _progress(config):

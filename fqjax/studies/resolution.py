@@ -29,13 +29,12 @@ import numpy as np
 from fqjax import defaults
 from fqjax.config import Config
 from fqjax.env.derived import coarser_sets
-from fqjax.env.registry import resolve
+from fqjax.env.registry import resolve, spec
 
 #: The pilot's population and seed (a seed of its own: no user's run shares its keys).
 PILOT_LEARNERS = 64
 PILOT_SEED = 2 ** 31 - 1
 
-_CONFIG_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Config)}
 _MEMO: dict = {}
 
 
@@ -77,12 +76,6 @@ def _candidates(env, sets_per_input, overrides):
     return config, (None if coarser is None else (sets, coarser))
 
 
-def _centers(env, overrides, candidates):
-    """Each candidate grid's partitions (part of the memo key: they carry the env's
-    declared ranges and its probe, which its numbers alone may not)."""
-    return tuple(defaults.default_config(env, sets, **overrides).centers for sets in candidates)
-
-
 def pilot_grids(env, **overrides) -> tuple[tuple[int, ...], tuple[int, ...]] | None:
     """The grids :func:`resolution_pilot` would try for ``env`` and ``overrides`` (the
     derived one, the coarser one), or None where it does not apply."""
@@ -96,8 +89,8 @@ def resolution_pilot(env, **overrides) -> Pilot | None:
     ``optimistic`` mode), and returns what it measured (:class:`Pilot`); None where
     the pilot does not apply (a mode other than ``optimistic``, centres given, the
     env's own partitions, or no coarser grid than the derived one). Memoized per env
-    (its class, name, trial length, inputs, commands, numbers and the candidates'
-    partitions) and settings."""
+    (its class, the arguments that made it, its numbers) and settings (each
+    candidate's whole Config)."""
     env = resolve(env)
     overrides = {"selection": "optimistic", **overrides}
     _, candidates = _candidates(env, None, overrides)
@@ -106,7 +99,7 @@ def resolution_pilot(env, **overrides) -> Pilot | None:
 
 def _pilot(env, overrides, candidates) -> Pilot:
     overrides = {"selection": "optimistic", **overrides}
-    key = (_memo_key(env, overrides), _centers(env, overrides, candidates))
+    key = _memo_key(env, overrides, candidates)
     if key not in _MEMO:
         _MEMO[key] = _run_pilot(env, overrides, candidates)
     return _MEMO[key]
@@ -127,13 +120,15 @@ def _run_pilot(env, overrides, candidates) -> Pilot:
                  learners=PILOT_LEARNERS, seconds=time.perf_counter() - t0)
 
 
-def _memo_key(env, overrides):
-    kind = type(env)
+def _memo_key(env, overrides, candidates):
+    """What the pilot's outcome depends on: the env (its class, the arguments that made
+    it, its numbers) and each candidate's whole Config (the partitions, which carry the
+    env's declared ranges and its probe, and every setting, defaults filled in)."""
     leaves = tuple((np.asarray(x).dtype.str, np.asarray(x).shape, np.asarray(x).tobytes())
                    for x in jax.tree.leaves(env.params))
-    return (kind.__module__, kind.__qualname__, env.name, env.max_steps,
-            tuple(env.obs_names), tuple(env.command_names), leaves,
-            repr(sorted(overrides.items())))
+    configs = tuple(defaults.default_config(env, sets, **overrides) for sets in candidates)
+    return (type(env), repr(sorted(spec(env).items())), env.max_steps,
+            getattr(env, "num_test_starts", None), leaves, configs)
 
 
 def default_config(env=None, sets_per_input=None, *, pilot: bool = True,
@@ -145,7 +140,9 @@ def default_config(env=None, sets_per_input=None, *, pilot: bool = True,
     alternative: :func:`resolution_pilot` trains a small population at both and
     keeps the better (MountainCar-v0 keeps 6 sets per input, CartPole-v1 3; a
     2-input user env may get 4). ``pilot=False`` keeps the budget rule's grid
-    (what ``fqjax bench`` times). Bad arguments are named before any pilot runs."""
+    (what ``fqjax bench`` times). Bad arguments are named before any pilot runs. The
+    pilot trains at the env's own numbers and the mode's derived ones: numbers changed
+    afterwards (``params.replace``, ``--set``) keep the grid chosen here."""
     env = resolve(env)
     config, candidates = _candidates(env, sets_per_input, overrides)
     if not pilot or candidates is None:

@@ -52,7 +52,8 @@ def _base_value(key, set_kw, env="chase_ball"):
     env_obj = make_env(env)
     fields = {f.name for f in dataclasses.fields(Config)}
     try:
-        config = default_config(env_obj, **{k: v for k, v in set_kw.items() if k in fields})
+        config = default_config(env_obj, pilot=False,      # (no value read here follows the grid)
+                                **{k: v for k, v in set_kw.items() if k in fields})
     except (TypeError, ValueError) as err:
         raise SweepError(f"--set: {err}") from None
     if key in fields:

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
 import time
 import tomllib
@@ -310,14 +311,52 @@ def _process():
     return jax.process_index(), jax.process_count()
 
 
+#: Each configuration's partitions, as the folder's first run built them
+#: (``grids.json``): a resume must train on the same grids (the resolution pilot
+#: chooses an optimistic configuration's grid, and could choose another on other code).
+GRIDS = "grids.json"
+
+
+def _grids(sweep: Sweep) -> dict:
+    return {str(cid): [list(c) for c in config.centers] for cid, _, config, _ in sweep.configs}
+
+
+def recorded(folder, sweep_text: str, source: str) -> Sweep:
+    """A results folder's sweep as it ran, without training a resolution pilot: the
+    file parsed with the budget grids, then each configuration's partitions from
+    ``grids.json`` (a folder without one predates the pilot: the budget grids are
+    what it ran)."""
+    sweep = parse(sweep_text, source, pilot=False)
+    path = Path(folder) / GRIDS
+    if path.exists():
+        grids = json.loads(path.read_text())
+        sweep.configs = [(cid, point, config.replace(centers=tuple(
+            tuple(float(x) for x in c) for c in grids[str(cid)])), params)
+            for cid, point, config, params in sweep.configs]
+    return sweep
+
+
 def _open_folder(out: Path, sweep: Sweep, count: int):
-    """The results folder, holding this sweep's file (a different one is refused);
-    a single process clears temp files of a killed run (never a live process's)."""
+    """The results folder, holding this sweep's file and grids (a different one is
+    refused); a single process clears temp files of a killed run (never a live
+    process's)."""
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     spec = out / "sweep.toml"
     if spec.exists() and spec.read_text() != sweep.source:
         raise SweepError(f"{out} holds a different sweep (sweep.toml differs); "
                          "use a new folder")
+    grids, path = _grids(sweep), out / GRIDS
+    if path.exists() and json.loads(path.read_text()) != grids:
+        raise SweepError(f"{out} was started on other partitions ({GRIDS} differs: the "
+                         "resolution pilot chose another grid for an optimistic "
+                         "configuration); use a new folder")
+    if not path.exists():
+        started = any((out / "chunks").glob("*.csv"))
+        if started and _grids(parse(sweep.source, "sweep.toml", pilot=False)) != grids:
+            raise SweepError(f"{out} was started before the resolution pilot, on the budget "
+                             "grids; this code trains an optimistic configuration on "
+                             "another grid: use a new folder")
+        files.write_json(path, grids)
     if not spec.exists():
         files.write_text(spec, sweep.source)
     if count == 1:
