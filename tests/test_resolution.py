@@ -92,7 +92,8 @@ def test_bad_arguments_are_named_before_a_pilot_trains(no_training):
 
 
 def _fake_pilot(calls):
-    def fake(env, overrides, candidates):
+    def fake(env, configs):
+        candidates = tuple(resolution.sets_of(c) for c in configs)
         calls.append(candidates)
         return resolution.Pilot(sets=candidates[1], candidates=candidates, shares=(0.5, 0.9),
                                 learners=resolution.PILOT_LEARNERS, seconds=0.0)

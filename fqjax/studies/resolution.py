@@ -71,7 +71,7 @@ def _candidates(env, sets_per_input, overrides):
     if (config.selection != "optimistic" or sets_per_input is not None
             or "centers" in overrides or getattr(env, "default_centers", None) is not None):
         return config, None
-    sets = tuple(len(c) for c in config.centers)
+    sets = sets_of(config)
     coarser = coarser_sets(sets)
     return config, (None if coarser is None else (sets, coarser))
 
@@ -98,35 +98,43 @@ def resolution_pilot(env, **overrides) -> Pilot | None:
 
 
 def _pilot(env, overrides, candidates) -> Pilot:
-    overrides = {"selection": "optimistic", **overrides}
-    key = _memo_key(env, overrides, candidates)
+    """The memoized pilot of the candidate grids' Configs (built once: the key and the
+    training share them)."""
+    configs = tuple(defaults.default_config(env, sets, **overrides) for sets in candidates)
+    key = _memo_key(env, configs)
     if key not in _MEMO:
-        _MEMO[key] = _run_pilot(env, overrides, candidates)
+        _MEMO[key] = _run_pilot(env, configs)
     return _MEMO[key]
 
 
-def _run_pilot(env, overrides, candidates) -> Pilot:
+def _run_pilot(env, configs) -> Pilot:
+    """Trains and tests ``PILOT_LEARNERS`` learners at each Config (the derived grid's,
+    then the coarser one's)."""
     from fqjax.population.evaluate import evaluate
     from fqjax.population.train import train
     t0 = time.perf_counter()
     shares = []
-    for sets in candidates:
-        config = defaults.default_config(env, sets, **overrides)
+    for config in configs:
         params = defaults.default_params(config, env)
         _, success = evaluate(train(PILOT_SEED, config, params, PILOT_LEARNERS, env))
         shares.append(float(np.asarray(success).all(axis=1).mean()))
+    candidates = tuple(sets_of(config) for config in configs)
     kept = candidates[1] if shares[1] > shares[0] else candidates[0]
-    return Pilot(sets=kept, candidates=tuple(candidates), shares=tuple(shares),
+    return Pilot(sets=kept, candidates=candidates, shares=tuple(shares),
                  learners=PILOT_LEARNERS, seconds=time.perf_counter() - t0)
 
 
-def _memo_key(env, overrides, candidates):
+def sets_of(config) -> tuple[int, ...]:
+    """A Config's sets per input."""
+    return tuple(len(c) for c in config.centers)
+
+
+def _memo_key(env, configs):
     """What the pilot's outcome depends on: the env (its class, the arguments that made
     it, its numbers) and each candidate's whole Config (the partitions, which carry the
     env's declared ranges and its probe, and every setting, defaults filled in)."""
     leaves = tuple((np.asarray(x).dtype.str, np.asarray(x).shape, np.asarray(x).tobytes())
                    for x in jax.tree.leaves(env.params))
-    configs = tuple(defaults.default_config(env, sets, **overrides) for sets in candidates)
     return (type(env), repr(sorted(spec(env).items())), env.max_steps,
             getattr(env, "num_test_starts", None), leaves, configs)
 

@@ -263,9 +263,10 @@ def parse(text: str, source: str = "<string>", pilot: bool = True) -> Sweep:
     points = _grid_points(doc, source) + _random_points(doc, source, head.get("seed", 0))
     configs = [(cid, point, *_configuration(point, source, env, base))   # all checked first
                for cid, point in enumerate(points)]
-    if pilot:
+    if pilot:       # (only an optimistic configuration's grid can change)
         configs = [(cid, point, *_configuration(point, source, env, base, pilot=True))
-                   for cid, point in enumerate(points)]
+                   if config.selection == "optimistic" else (cid, point, config, params)
+                   for cid, point, config, params in configs]
     return Sweep(name=head.get("name", Path(source).stem), seeds=seeds, seed=head.get("seed", 0),
                  chunk=chunk, configs=configs, source=text, env=env)
 
