@@ -3,9 +3,9 @@
 The package in layers, each importing only the ones below it (docs/design.md;
 ``tests/test_layers.py`` checks it): ``core`` (the paper's equations) and the base
 modules ``files``, ``plotting``, ``version``, ``testing``, ``xla_options`` → ``portable`` (FCS files
-and rules, NumPy only) → the spec (``config``, ``keys``, ``defaults``, ``env``) →
-``learner`` → ``results`` → ``population`` → ``studies`` → ``app`` (the command
-line, reports, figures, bench).
+and rules, NumPy only) → the spec, in three layers: ``config`` (with ``keys``) →
+``env`` → ``defaults`` → then ``learner`` → ``results`` → ``population`` →
+``studies`` → ``app`` (the command line, reports, figures, bench).
 
 Names are re-exported lazily (PEP 562), so that ``fqjax.deploy`` imports without
 JAX and ``fqjax.core`` (the paper's equations) without any environment. Importing
@@ -27,7 +27,7 @@ _EXPORTS = {
     "Params": "fqjax.config",
     "MODES": "fqjax.config",
     "default_params": "fqjax.defaults",
-    "validate_params": "fqjax.config",
+    "validate_params": "fqjax.env.validate",
     "default_config": "fqjax.studies.resolution",
     "resolution_pilot": "fqjax.studies.resolution",
     "Pilot": "fqjax.studies.resolution",
@@ -41,6 +41,7 @@ _EXPORTS = {
     "accuracy": "fqjax.core.fitness",
     "update_fitness": "fqjax.core.fitness",
     "select_winners": "fqjax.core.ga",
+    "wheel_weights": "fqjax.core.ga",
     # one learner, the population trainer, the greedy test
     "LearnerState": "fqjax.learner.state",
     "init": "fqjax.learner.state",
@@ -53,6 +54,7 @@ _EXPORTS = {
     "load_result": "fqjax.results.result",
     "ResultFileError": "fqjax.results.files",
     "test_fcs": "fqjax.population.evaluate",
+    "retest": "fqjax.population.evaluate",
     "rollout": "fqjax.results.rollout",
     "Rollout": "fqjax.learner.rollout",
     # learned rules
@@ -71,6 +73,13 @@ _EXPORTS = {
     "bootstrap_mean_ci": "fqjax.studies.stats",
     "wilson_ci": "fqjax.studies.stats",
     "probability_of_improvement": "fqjax.studies.stats",
+    # what study scripts share (sweeps/): atomic files, figures, the machine
+    "write_json": "fqjax.files",
+    "write_text": "fqjax.files",
+    "pyplot": "fqjax.plotting",
+    "save_figure": ("fqjax.plotting", "save"),
+    "block_curves": "fqjax.plotting",
+    "machine_facts": "fqjax.population.devices",
     # hyperparameter search (needs optuna: fqjax[tune])
     "tune": "fqjax.studies.tune",
     "load_tune": ("fqjax.studies.tune", "load"),

@@ -6,8 +6,11 @@ may carry a leading learner axis, so one batch can hold learners that differ in
 any hyperparameter (a sweep is just a batch of params). Both are checked on the
 host, before anything compiles, with errors that name the field and the value.
 
-(Spec layer, with :mod:`fqjax.keys`, :mod:`fqjax.defaults` and :mod:`fqjax.env`:
-imports nothing above it.)
+(Config layer, with :mod:`fqjax.keys`: below :mod:`fqjax.env`, which builds on it
+(``MAX_RULES``; an env checked against a Config), and :mod:`fqjax.defaults`. It imports
+no other fqjax module, so no env is resolved by name here: :func:`fqjax.validate_params`
+(:mod:`fqjax.env.validate`) resolves it, then calls :func:`check_learner_params` and
+:func:`check_env_params`.)
 """
 from __future__ import annotations
 
@@ -318,16 +321,13 @@ def env_defaults(env):
     return own if jax.tree.structure(own) == jax.tree.structure(env.params) else env.params
 
 
-def validate_params(params: Params, num_learners: int | None = None, env=None) -> dict[str, bool]:
-    """Checks every leaf on the host, before anything compiles; returns {path: batched?}.
+def check_learner_params(params: Params, num_learners: int | None = None) -> dict[str, bool]:
+    """The learner fields of ``params`` checked on the host, before anything compiles
+    (the first half of :func:`fqjax.validate_params`); returns {field: batched?}.
 
-    A leaf is a scalar (shared by all learners) or has shape ``(num_learners,)``.
-    Learner fields are checked against their ranges; every environment leaf must be
-    a finite number, or a bool where ``env``'s default is a bool (a number is never
-    read as a bool, nor a bool as a number), and then passes ``env.check_params``
-    (``env``: the environment, default chase-ball; ``params.env = None`` means
-    ``env.params``). Raises ValueError/TypeError naming the field and the value.
-    """
+    A leaf is a scalar (shared by all learners) or has shape ``(num_learners,)`` and
+    lies in its field's range; ``q_init`` lies within the q guard. Raises
+    ValueError/TypeError naming the field and the value."""
     if not isinstance(params, Params):
         raise TypeError(f"params must be fqjax.Params, got {type(params).__name__}")
     batched = {}
@@ -343,12 +343,21 @@ def validate_params(params: Params, num_learners: int | None = None, env=None) -
     if np.any(outside):
         raise ValueError(f"params.q_init = {q_init[outside].flat[0].item()!r} is outside "
                          "[-q_max, q_max] (the q guard)")
-    if env is None and params.env is None:
-        return batched
-    from fqjax.env.registry import resolve
-    env = resolve(env)
-    env_params = env.params if params.env is None else params.env
+    return batched
+
+
+def check_env_params(params: Params, num_learners: int | None, env) -> dict[str, bool]:
+    """``params.env`` checked against ``env`` (an environment object, not a name: the
+    second half of :func:`fqjax.validate_params`, which resolves it); returns
+    {``env.path``: batched?}.
+
+    ``params.env = None`` means ``env.params``. Every leaf must be a finite number, or a
+    bool where ``env``'s default is a bool (a number is never read as a bool, nor a bool
+    as a number), of the default's shape, optionally with a leading learner axis; then
+    ``env.check_params`` checks the numbers. Raises ValueError/TypeError naming the
+    field and the value."""
     import jax
+    env_params = env.params if params.env is None else params.env
     want, got = jax.tree.structure(env.params), jax.tree.structure(env_params)
     if want != got:
         given = dict(env_leaves(env_params))
@@ -363,6 +372,7 @@ def validate_params(params: Params, num_learners: int | None = None, env=None) -
                         f"params ({type(env.params).__name__}), got "
                         f"{type(env_params).__name__}")
     defaults = dict(env_leaves(env_defaults(env)))
+    batched = {}
     for path, leaf in env_leaves(env_params):
         default = np.asarray(defaults[path])
         _, batched[path] = _check_leaf(path, leaf, num_learners,

@@ -1,9 +1,11 @@
-"""The defaults a task gets: :func:`default_config` and :func:`default_params`.
+"""The defaults a task gets from its declared facts: :func:`derived_config` and
+:func:`default_params`.
 
-``fqjax.default_config`` is :func:`fqjax.studies.resolution.default_config`: this
-module's, with the ``optimistic`` grid measured against the next coarser one by a
-small training run (the resolution pilot) where the budget rule has a choice. The
-function here stops at the budget rule (it trains nothing: the spec layer).
+:func:`derived_config` is the Config the env's facts give, without training
+anything: the public ``fqjax.default_config`` (:func:`fqjax.studies.resolution.default_config`)
+is it, with the ``optimistic`` grid measured against the next coarser one by a
+small training run (the resolution pilot) where the budget rule has a choice;
+``fqjax.default_config(..., pilot=False)`` is it exactly.
 
 For ``selection="optimistic"`` both derive what depends on the task from the env's
 declared facts (:mod:`fqjax.env.derived`: the partition resolution, the discount,
@@ -12,8 +14,9 @@ nobody tuned it on; an env's own recommendations (``env.default_centers``,
 ``env.recommended_params``) come first. The other modes keep 3 sets per input and
 :class:`Params`' defaults.
 
-(Spec layer: builds on :mod:`fqjax.config`, the env registry and
-:mod:`fqjax.env.partitions` / :mod:`fqjax.env.derived`.)
+(Defaults layer, above :mod:`fqjax.config` and :mod:`fqjax.env`: builds on the
+Config, the env registry and :mod:`fqjax.env.partitions` / :mod:`fqjax.env.derived`;
+trains nothing.)
 """
 from __future__ import annotations
 
@@ -28,10 +31,12 @@ from fqjax.env.registry import resolve
 _CONFIG_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Config)}
 
 
-def default_config(env=None, sets_per_input=None, **overrides) -> Config:
-    """A :class:`Config` for ``env`` (an env object or a name for ``fqjax.make_env``;
-    default chase-ball): partitions from the env's observation ranges
-    (:mod:`fqjax.env.partitions`), one action per env command, and the env's start schedule
+def derived_config(env=None, sets_per_input=None, **overrides) -> Config:
+    """The :class:`Config` ``env``'s declared facts give, trained for nothing (``env``:
+    an env object or a name for ``fqjax.make_env``, default chase-ball; what
+    ``fqjax.default_config(..., pilot=False)`` gives): partitions from the env's
+    observation ranges (:mod:`fqjax.env.partitions`), one action per env command, and
+    the env's start schedule
     (``env.start`` if set, else ``env.default_start``: chase-ball's ``"paper"``,
     the test poses in turn; ``"random"`` for an env that names neither).
 
@@ -67,7 +72,7 @@ def default_config(env=None, sets_per_input=None, **overrides) -> Config:
 
 
 def _default_sets(env, overrides, optimistic):
-    """The sets per input ``default_config`` uses when none are given."""
+    """The sets per input :func:`derived_config` uses when none are given."""
     own = getattr(env, "default_centers", None)
     if own is not None:
         return tuple(len(c) for c in own)

@@ -46,11 +46,13 @@ def atomic_open(path):
 
 
 def write_text(path, text: str):
+    """Writes ``text`` to ``path`` atomically (complete or absent), making its folder."""
     with atomic_open(path) as f:
         f.write(text)
 
 
 def write_json(path, obj):
+    """Writes ``obj`` to ``path`` as JSON (indented, keys sorted), atomically."""
     write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 

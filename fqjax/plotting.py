@@ -1,4 +1,5 @@
-"""Matplotlib, headless, and figures saved atomically; the span a policy map draws.
+"""Matplotlib, headless, and figures saved atomically; the span a policy map draws;
+per-block curves with their bands.
 
 (Base layer: imports nothing of fqjax above :mod:`fqjax.files`; the figures of
 runs and of studies both build on it.)
@@ -21,10 +22,11 @@ def pyplot():
     return plt
 
 
-def save(fig, path, fmt: str = "png"):
-    """Writes ``fig`` to ``path`` atomically (complete or absent)."""
+def save(fig, path, fmt: str = "png", *, dpi: int = 120, bbox_inches="tight"):
+    """Writes ``fig`` to ``path`` atomically (complete or absent); ``dpi`` and
+    ``bbox_inches`` as matplotlib's ``savefig`` (``None``: the figure's own size)."""
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=fmt)
+        fig.savefig(tmp, dpi=dpi, bbox_inches=bbox_inches, format=fmt)
 
 
 def input_span(fcs, i):
@@ -37,3 +39,22 @@ def input_span(fcs, i):
     c = np.asarray(fcs.centers[i], np.float64)
     pad = 0.25 * (c[-1] - c[0])
     return c[0] - pad, c[-1] + pad
+
+
+def block_curves(path, curves, title: str = "", ylabel: str = "normalised payoff",
+                 xlabel: str = "block (10 trials)"):
+    """Per-block curves with 95% bands, drawn to ``path``: ``curves`` maps a label to
+    (mean, low, high) arrays over blocks (e.g. ``fqjax.bootstrap_mean_ci`` of
+    ``Result.block_mean("payoff")``); a label containing "off" is dashed."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, (mean, lo, hi) in curves.items():
+        b = np.arange(1, len(mean) + 1)
+        dashed = "off" in label
+        line, = ax.plot(b, mean, "--" if dashed else "-", lw=1.5, label=label)
+        ax.fill_between(b, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set(xlabel=xlabel, ylabel=ylabel, ylim=(0, 1), title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    save(fig, path)
+    plt.close(fig)

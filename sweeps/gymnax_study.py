@@ -22,7 +22,7 @@ import argparse
 import time
 from pathlib import Path
 
-import fqjax  # noqa: F401  (gives JAX one CPU device per core before it starts)
+import fqjax
 
 TASKS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
 MODES = ("paper", "xcs", "egreedy", "optimistic")
@@ -39,14 +39,14 @@ def tuned_params(folder, task, mode):
     return {**best["params"], "q_max": 1000.0}
 
 
-def run(task, mode, learners, seed=0, params_kw=None, chase_ball=False):
-    from fqjax.studies import stats
+def run(task, mode, learners, seed=0, params_kw=None, chase_ball=False, protocol=None):
     env = fqjax.make_env(task)
+    protocol = protocol or {}
     if chase_ball:
         from chase_ball_settings import settings
-        config, params = settings(env, mode)
+        config, params = settings(env, mode, **protocol)
     else:
-        config = fqjax.default_config(env, selection=mode)
+        config = fqjax.default_config(env, selection=mode, **protocol)
         params = fqjax.default_params(config, env)
     params = params.replace(**(params_kw or {}))
     t0 = time.perf_counter()                              # compile included
@@ -54,9 +54,9 @@ def run(task, mode, learners, seed=0, params_kw=None, chase_ball=False):
     wall = time.perf_counter() - t0
     pay, suc = fqjax.evaluate(r)
     every = suc.all(axis=1)
-    curve = stats.bootstrap_mean_ci(r.block_mean("payoff"))
-    s_curve = stats.bootstrap_mean_ci(r.block_mean("success"))
-    rate, lo, hi = stats.wilson_ci(int(every.sum()), every.size)
+    curve = fqjax.bootstrap_mean_ci(r.block_mean("payoff"))
+    s_curve = fqjax.bootstrap_mean_ci(r.block_mean("success"))
+    rate, lo, hi = fqjax.wilson_ci(int(every.sum()), every.size)
     steps = int(r.steps.sum())
     return {"task": task, "mode": mode + (" (tuned)" if params_kw else ""),
             "params": params_kw, "learners": learners, "rules": config.num_rules,
@@ -86,10 +86,7 @@ def table(rows):
 
 def figure(rows, path):
     import numpy as np
-
-    from fqjax.plotting import pyplot as _pyplot
-    from fqjax.plotting import save as _save
-    plt = _pyplot()
+    plt = fqjax.pyplot()
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.6 * len(tasks), 3.6), squeeze=False)
     for ax, task in zip(axes[0], tasks):
@@ -101,15 +98,22 @@ def figure(rows, path):
         ax.set(title=task, xlabel="block (10 trials)", ylabel="normalised payoff", ylim=(0, 1))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper left")
-    _save(fig, path)
+    fqjax.save_figure(fig, path)
     plt.close(fig)
 
 
-def main():
+#: --tiny: the smallest run of the same code (tests/test_sweeps.py).
+TINY = dict(tasks=["CartPole-v1"], modes=["optimistic"], learners=4, blocks=1,
+            trials_per_block=2)
+
+
+def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=list(TASKS))
     ap.add_argument("--modes", nargs="+", default=list(MODES))
     ap.add_argument("--learners", type=int, default=1000)
+    ap.add_argument("--blocks", type=int, default=None, help="blocks (default: the paper's 30)")
+    ap.add_argument("--trials-per-block", type=int, default=None, help="(default 10)")
     ap.add_argument("--out", default="runs/gymnax")
     ap.add_argument("--tuned", default=None, metavar="DIR",
                     help="use each mode's best params from DIR/search_TASK_MODE.json "
@@ -117,9 +121,21 @@ def main():
     ap.add_argument("--chase-ball-settings", action="store_true",
                     help="the defaults before they were derived per task: 3 sets per input, "
                          "chase-ball's numbers for optimistic (sweeps/chase_ball_settings.py)")
-    args = ap.parse_args()
-    from fqjax import files
+    ap.add_argument("--tiny", action="store_true",
+                    help="the test's run (tests/test_sweeps.py): CartPole-v1, optimistic, 4 "
+                         "learners, 1 block of 2 trials; writes only under --out")
+    args = ap.parse_args(argv)
+    if args.tiny:
+        ap.set_defaults(**TINY)
+        args = ap.parse_args(argv)
+    return args
+
+
+def main(argv=None):
+    args = parse_args(argv)
     out = Path(args.out)
+    protocol = {k: v for k, v in (("blocks", args.blocks),
+                                  ("trials_per_block", args.trials_per_block)) if v is not None}
     rows = []
     for task in args.tasks:
         for mode in args.modes:
@@ -127,13 +143,13 @@ def main():
             if args.tuned and params_kw is None:
                 continue
             rows.append(run(task, mode, args.learners, params_kw=params_kw,
-                            chase_ball=args.chase_ball_settings))
+                            chase_ball=args.chase_ball_settings, protocol=protocol))
             r = rows[-1]
             print(f"{task} {mode}: payoff {r['payoff_block1']:.3f} -> {r['payoff_block30']:.3f}, "
                   f"test all {r['test_all']:.3f}, {r['steps_per_learner']:,.0f} steps/learner, "
                   f"{r['train_s']:.0f} s", flush=True)
-            files.write_json(out / "gymnax_study.json", rows)
-            files.write_text(out / "gymnax_study.md", table(rows))
+            fqjax.write_json(out / "gymnax_study.json", rows)
+            fqjax.write_text(out / "gymnax_study.md", table(rows))
     figure(rows, out / "curves.png")
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
+import os
 import subprocess
 import sys
 import tempfile
@@ -32,7 +32,7 @@ TASKS = {"chase_ball": 1024, "CartPole-v1": 1024, "MountainCar-v0": 1024,
 
 
 def one(task: str, learners: int, stepping: str, lanes: int | None, once: bool, save: str,
-        chase_ball: bool = False):
+        chase_ball: bool = False, protocol: dict | None = None):
     """Runs in a child process: prints one JSON line."""
     import jax
 
@@ -40,9 +40,9 @@ def one(task: str, learners: int, stepping: str, lanes: int | None, once: bool, 
     env = fqjax.make_env(task)
     if chase_ball:
         from chase_ball_settings import settings
-        config, params = settings(env)
+        config, params = settings(env, **(protocol or {}))
     else:
-        config = fqjax.default_config(env, selection="optimistic")
+        config = fqjax.default_config(env, selection="optimistic", **(protocol or {}))
         params = fqjax.default_params(config, env)
     kw = dict(stepping="lanes", lanes=lanes) if stepping == "lanes" else {}
     t0 = time.perf_counter()
@@ -54,33 +54,27 @@ def one(task: str, learners: int, stepping: str, lanes: int | None, once: bool, 
         r = fqjax.train(0, config, params, learners, env, **kw)
         second = time.perf_counter() - t0
     np.savez(save, steps=r.steps, payoff=r.payoff, best=r.best_fcs)
-    steps = int(r.steps.sum())
-    from fqjax import xla_options
     print(json.dumps(dict(task=task, learners=learners, stepping=stepping, lanes=lanes,
-                          small_loops=xla_options.SMALL_LOOPS,
-                          first_s=first, compiled_s=second, steps=steps,
+                          small_loop_kernels=fqjax.machine_facts()["small_loop_kernels"],
+                          first_s=first, compiled_s=second, steps=int(r.steps.sum()),
                           slowest_learner_steps=int(r.steps.sum(1).max()),
                           devices=len(jax.devices()))))
 
 
-def _child(task, learners, stepping, lanes, once, save, chase_ball=False):
-    cmd = [sys.executable, __file__, "--child", task, str(learners), stepping,
-           str(lanes or 0), str(int(once)), save, str(int(chase_ball))]
+def _child(**kwargs):
+    """``one(**kwargs)`` in a fresh process; its JSON line."""
+    cmd = [sys.executable, __file__, "--child", json.dumps(kwargs)]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+#: --tiny: the smallest run of the same code (tests/test_sweeps.py): one round of
+#: lockstep and one lane count, one call per process.
+TINY = dict(tasks=["chase_ball"], learners=4, lanes=[2], rounds=1, once=True, blocks=1,
+            trials_per_block=2)
 
 
-def main(argv=None):
+def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", nargs="+", default=list(TASKS))
     ap.add_argument("--learners", type=int, default=None,
@@ -89,46 +83,67 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=2, help="alternating rounds")
     ap.add_argument("--once", action="store_true", help="one call per process (no "
                     "compiled-rate second call)")
+    ap.add_argument("--blocks", type=int, default=None, help="blocks (default: the paper's 30)")
+    ap.add_argument("--trials-per-block", type=int, default=None, help="(default 10)")
     ap.add_argument("--chase-ball-settings", action="store_true",
                     help="3 sets per input and chase-ball's numbers (sweeps/chase_ball_settings.py):"
                          " the defaults docs/lanes/ was measured with")
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out", required=True, help="the JSON file to write")
     ap.add_argument("--keep", default=None, help="keep each run's steps, payoffs and best "
                     "FCSs here (npz), to compare with another run's")
+    ap.add_argument("--tiny", action="store_true",
+                    help="the test's run (tests/test_sweeps.py): chase-ball, 4 learners, 1 "
+                         "block of 2 trials, lockstep and 2 lanes once each; writes only --out")
     a = ap.parse_args(argv)
+    if a.tiny:
+        ap.set_defaults(**TINY)
+        a = ap.parse_args(argv)
+    return a
+
+
+def measure(a, tmp, task, rnd, stepping, lanes):
+    """One child's row, with the learners whose decisions differ from lockstep's."""
+    n = a.learners or TASKS.get(task, 1024)
+    protocol = {k: v for k, v in (("blocks", a.blocks),
+                                  ("trials_per_block", a.trials_per_block)) if v is not None}
+    save = f"{tmp}/{task}_{stepping}_{lanes}.npz"
+    row = _child(task=task, learners=n, stepping=stepping, lanes=lanes, once=a.once,
+                 save=save, chase_ball=a.chase_ball_settings, protocol=protocol)
+    ref = np.load(f"{tmp}/{task}_lockstep_None.npz")
+    got = np.load(save)
+    row["learners_differing"] = int(((ref["steps"] != got["steps"]).any(1)
+                                     | (ref["payoff"] != got["payoff"]).any(1)
+                                     | (ref["best"] != got["best"]).any(1)).sum())
+    row["round"] = rnd
+    t = row["compiled_s"] or row["first_s"]
+    print(f"{task:15s} n={n:5d} {stepping:8s} lanes={lanes or '-':>4} "
+          f"first {row['first_s']:7.1f} s  compiled "
+          f"{row['compiled_s'] or float('nan'):7.1f} s  "
+          f"{row['steps'] / t / 1e6:6.3f} M live learner-steps/s  "
+          f"differing {row['learners_differing']}", flush=True)
+    return row
+
+
+def main(argv=None):
+    import fqjax
+    a = parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         if a.keep:
             Path(a.keep).mkdir(parents=True, exist_ok=True)
             tmp = a.keep
         for task in a.tasks:
-            n = a.learners or TASKS.get(task, 1024)
             variants = [("lockstep", None)] + [("lanes", k) for k in a.lanes]
             for rnd in range(a.rounds):
                 for stepping, lanes in variants:
-                    save = f"{tmp}/{task}_{stepping}_{lanes}.npz"
-                    row = _child(task, n, stepping, lanes, a.once, save, a.chase_ball_settings)
-                    ref = np.load(f"{tmp}/{task}_lockstep_None.npz")
-                    got = np.load(save)
-                    row["learners_differing"] = int(((ref["steps"] != got["steps"]).any(1)
-                                                     | (ref["payoff"] != got["payoff"]).any(1)
-                                                     | (ref["best"] != got["best"]).any(1)).sum())
-                    row["round"] = rnd
-                    rows.append(row)
-                    t = row["compiled_s"] or row["first_s"]
-                    print(f"{task:15s} n={n:5d} {stepping:8s} lanes={lanes or '-':>4} "
-                          f"first {row['first_s']:7.1f} s  compiled "
-                          f"{row['compiled_s'] or float('nan'):7.1f} s  "
-                          f"{row['steps'] / t / 1e6:6.3f} M live learner-steps/s  "
-                          f"differing {row['learners_differing']}", flush=True)
-    Path(a.out).write_text(json.dumps(dict(cpu=_cpu(), chase_ball_settings=a.chase_ball_settings, cores=len(__import__("os")
-                                                                  .sched_getaffinity(0)),
-                                           rows=rows), indent=1))
+                    rows.append(measure(a, tmp, task, rnd, stepping, lanes))
+    fqjax.write_json(a.out, dict(cpu=fqjax.machine_facts()["cpu"],
+                                 chase_ball_settings=a.chase_ball_settings,
+                                 cores=len(os.sched_getaffinity(0)), rows=rows))
 
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        task, n, stepping, lanes, once, save, chase = sys.argv[2:9]
-        one(task, int(n), stepping, int(lanes) or None, bool(int(once)), save, bool(int(chase)))
+        one(**json.loads(sys.argv[2]))
     else:
         main()

@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import fqjax  # noqa: F401  (gives JAX one CPU device per core before it starts)
+import fqjax
 
 VARIANTS = [
     {"credit": "all", "accuracy": "exp", "fitness_update": "plain"},
@@ -53,24 +53,29 @@ def sample(rng, n, epsilon=False):
             **({"epsilon": lu(0.005, 0.5)} if epsilon else {})}
 
 
-def run(variant, camera, hp, seeds, seed0=0, selection="paper"):
+def run(variant, camera, hp, seeds, seed0=0, selection="paper", protocol=None):
     import numpy as np
 
-    config = fqjax.Config(selection=selection, **variant)
+    config = fqjax.Config(selection=selection, **variant, **(protocol or {}))
     n = len(next(iter(hp.values())))
     rep = {k: np.repeat(v, seeds) for k, v in hp.items()}
     p = fqjax.default_params(config)
     p = p.replace(**rep, env=p.env.replace(camera=camera))
     r = fqjax.train(seed0, config, p, n * seeds)
-    _, suc = fqjax.test_fcs(r)
+    _, suc = fqjax.evaluate(r)
     both = suc.all(axis=1).reshape(n, seeds).mean(axis=1)
     last = r.block_mean("payoff")[:, -1].reshape(n, seeds).mean(axis=1)
     first = r.block_mean("payoff")[:, 0].reshape(n, seeds).mean(axis=1)
     return both, first, last
 
 
-def main():
-    ap = argparse.ArgumentParser()
+#: --tiny: the smallest run of the same code (tests/test_sweeps.py).
+TINY = dict(samples=2, seeds=2, top=1, confirm_seeds=2, variants=1, camera="on", blocks=1,
+            trials_per_block=2)
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--samples", type=int, default=128)
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--top", type=int, default=4)
@@ -85,10 +90,46 @@ def main():
                     help="Config.ga_period of every variant")
     ap.add_argument("--camera", choices=["both", "on", "off"], default=None,
                     help="camera model settings to run (default: both; on with --factorial)")
-    args = ap.parse_args()
-    import numpy as np
+    ap.add_argument("--blocks", type=int, default=None, help="blocks (default: the paper's 30)")
+    ap.add_argument("--trials-per-block", type=int, default=None, help="(default 10)")
+    ap.add_argument("--tiny", action="store_true",
+                    help="the test's run (tests/test_sweeps.py): the first variant, camera on, "
+                         "2 samples x 2 learners, 1 block of 2 trials; writes only under --out")
+    args = ap.parse_args(argv)
+    if args.tiny:
+        ap.set_defaults(**TINY)
+        args = ap.parse_args(argv)
+    return args
 
-    from fqjax import files
+
+def search(args, rng, variant, camera, protocol):
+    """One variant and camera setting: SAMPLES random settings on SEEDS learners each,
+    the best TOP re-run on CONFIRM_SEEDS new learners (root key 1)."""
+    import numpy as np
+    hp = sample(rng, args.samples, epsilon=args.selection == "egreedy")
+    both, first, last = run(variant, camera, hp, args.seeds, selection=args.selection,
+                            protocol=protocol)
+    top = np.argsort(-(last + both))[:args.top]
+    conf = run(variant, camera, {k: v[top] for k, v in hp.items()}, args.confirm_seeds,
+               seed0=1, selection=args.selection, protocol=protocol)
+    return {"selection": args.selection, "variant": variant, "camera": camera,
+            "search_best_test_both": float(both.max()),
+            "search_mean_payoff_block1": float(first.mean()),
+            "search_mean_payoff_block30": float(last.mean()),
+            "search_max_payoff_gain": float((last - first).max()),
+            "search_samples": {"test_both": both.round(4).tolist(),
+                               "payoff_block1": first.round(4).tolist(),
+                               "payoff_block30": last.round(4).tolist()},
+            "confirmed": [{"params": {k: float(v[i]) for k, v in hp.items()},
+                           "test_both": float(conf[0][j]),
+                           "payoff_block1": float(conf[1][j]),
+                           "payoff_block30": float(conf[2][j])}
+                          for j, i in enumerate(top)]}
+
+
+def main(argv=None):
+    import numpy as np
+    args = parse_args(argv)
     rng = np.random.default_rng(0)
     results = []
     tag = ("factorial_" if args.factorial else "") + ("step_" if args.ga_period == "step" else "")
@@ -97,34 +138,20 @@ def main():
     variants = [{**v, "ga_period": args.ga_period} for v in variants]
     camera_arg = args.camera or ("on" if args.factorial else "both")
     cameras = {"both": (True, False), "on": (True,), "off": (False,)}[camera_arg]
+    protocol = {k: v for k, v in (("blocks", args.blocks),
+                                  ("trials_per_block", args.trials_per_block)) if v is not None}
     for variant in variants:
         for camera in cameras:
-            hp = sample(rng, args.samples, epsilon=args.selection == "egreedy")
-            both, first, last = run(variant, camera, hp, args.seeds, selection=args.selection)
-            top = np.argsort(-(last + both))[:args.top]
-            conf = run(variant, camera, {k: v[top] for k, v in hp.items()},
-                       args.confirm_seeds, seed0=1, selection=args.selection)
-            entry = {"selection": args.selection, "variant": variant, "camera": camera,
-                     "search_best_test_both": float(both.max()),
-                     "search_mean_payoff_block1": float(first.mean()),
-                     "search_mean_payoff_block30": float(last.mean()),
-                     "search_max_payoff_gain": float((last - first).max()),
-                     "search_samples": {"test_both": both.round(4).tolist(),
-                                        "payoff_block1": first.round(4).tolist(),
-                                        "payoff_block30": last.round(4).tolist()},
-                     "confirmed": [{"params": {k: float(v[i]) for k, v in hp.items()},
-                                    "test_both": float(conf[0][j]),
-                                    "payoff_block1": float(conf[1][j]),
-                                    "payoff_block30": float(conf[2][j])}
-                                   for j, i in enumerate(top)]}
+            entry = search(args, rng, variant, camera, protocol)
             results.append(entry)
             best = max(entry["confirmed"], key=lambda c: c["test_both"])
-            print(f"{variant} camera={camera}: search payoff b1 {first.mean():.3f} -> b30 "
-                  f"{last.mean():.3f} (best gain {entry['search_max_payoff_gain']:+.3f}); "
-                  f"confirmed best test-both {best['test_both']:.3f} "
-                  f"(payoff {best['payoff_block1']:.3f} -> {best['payoff_block30']:.3f})",
-                  flush=True)
-            files.write_json(out, results)  # after every variant: a stopped search keeps its part
+            print(f"{variant} camera={camera}: search payoff b1 "
+                  f"{entry['search_mean_payoff_block1']:.3f} -> b30 "
+                  f"{entry['search_mean_payoff_block30']:.3f} (best gain "
+                  f"{entry['search_max_payoff_gain']:+.3f}); confirmed best test-both "
+                  f"{best['test_both']:.3f} (payoff {best['payoff_block1']:.3f} -> "
+                  f"{best['payoff_block30']:.3f})", flush=True)
+            fqjax.write_json(out, results)  # after every variant: a stopped search keeps its part
 
 
 if __name__ == "__main__":

@@ -21,6 +21,13 @@ seed passes when every run succeeds. The payoff of a run is the one fqjax uses
 (``envs/gymnax_env.py``). Budgets: ``--steps`` (environment steps per seed, to match
 fqjax's steps per learner) and ``--seconds`` (a wall-clock budget for all seeds
 together on this machine: the total steps are found by timing a short run first).
+
+``--tiny`` (tests/test_sweeps.py, in fqjax's own venv, which has no rejax): with rejax
+installed, PPO at 2 seeds and a few hundred steps; without it, the rejax training is
+skipped and the rest of the script (the greedy test harness on gymnax's CartPole, the
+Wilson interval, the JSON) runs on a fixed policy (always command 0), a row marked
+``"algo": "fixed"``. This script imports nothing of fqjax (its venv does not have it),
+so its Wilson interval is written out below.
 """
 from __future__ import annotations
 
@@ -58,13 +65,10 @@ class OldStepAPI:
         return isinstance(other, OldStepAPI) and other._env.name == self._env.name
 
 
-def greedy_test(algo_name, algo, ts, task, key, runs):
-    """(payoff f32[runs], success bool[runs]) of one trained seed's greedy policy."""
-    import jax
+def policy(algo_name, algo, ts):
+    """The greedy action of one trained seed: PPO the mode of its action distribution,
+    DQN argmax Q."""
     import jax.numpy as jnp
-    env, params = algo.env._env, algo.env_params
-    t_max, rule, (r_lo, r_hi) = TASKS[task]
-
     if algo_name == "ppo":
         def act(obs):
             return jnp.argmax(algo.actor.apply(ts.actor_ts.params, obs[None],
@@ -72,6 +76,15 @@ def greedy_test(algo_name, algo, ts, task, key, runs):
     else:
         def act(obs):
             return jnp.argmax(algo.agent.apply(ts.q_ts.params, obs[None])[0])
+    return act
+
+
+def greedy_test(act, env, params, task, key, runs):
+    """(payoff f32[runs], success bool[runs]) of the greedy policy ``act(obs)`` on the
+    gymnax ``env`` from its random starts."""
+    import jax
+    import jax.numpy as jnp
+    t_max, rule, (r_lo, r_hi) = TASKS[task]
 
     def run(k):
         k0, k1 = jax.random.split(k)
@@ -111,31 +124,64 @@ def train_seeds(algo_name, task, steps, seeds, seed=0):
     return algo, ts, time.perf_counter() - t0
 
 
+def wilson(k, n, z=1.959963984540054):
+    """The Wilson score interval of k successes in n (as ``fqjax.wilson_ci``)."""
+    centre = (k + z * z / 2) / (n + z * z)
+    half = z * math.sqrt(k * (n - k) / n + z * z / 4) / (n + z * z)
+    return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+def summary(task, algo_name, budget, steps, seeds, sec, pays, oks):
+    """The JSON row of ``seeds`` tested policies (payoff, success ``[seeds, runs]``)."""
+    passed = oks.all(axis=1)
+    k = int(passed.sum())
+    return {"task": task, "algo": algo_name, "budget": budget, "steps_per_seed": int(steps),
+            "seeds": seeds, "train_s": sec, "test_payoff": float(pays.mean()),
+            "test_success_per_run": float(oks.mean()), "test_all": k / seeds,
+            "test_all_ci95": wilson(k, seeds)}
+
+
 def row(algo_name, task, steps, seeds, runs, budget):
     import jax
     import numpy as np
     algo, ts, sec = train_seeds(algo_name, task, steps, seeds)
     pays, oks = [], []
     for i in range(seeds):
-        ts_i = jax.tree.map(lambda x: x[i], ts)
-        p, ok = greedy_test(algo_name, algo, ts_i, task, jax.random.PRNGKey(10_000 + i), runs)
+        act = policy(algo_name, algo, jax.tree.map(lambda x: x[i], ts))
+        p, ok = greedy_test(act, algo.env._env, algo.env_params, task,
+                            jax.random.PRNGKey(10_000 + i), runs)
         pays.append(np.asarray(p))
         oks.append(np.asarray(ok))
-    pays, oks = np.stack(pays), np.stack(oks)
-    passed = oks.all(axis=1)
-    k, n = int(passed.sum()), seeds
-    z = 1.959963984540054
-    centre = (k + z * z / 2) / (n + z * z)
-    half = z * math.sqrt(k * (n - k) / n + z * z / 4) / (n + z * z)
-    return {"task": task, "algo": algo_name, "budget": budget, "steps_per_seed": int(steps),
-            "seeds": seeds, "train_s": sec, "test_payoff": float(pays.mean()),
-            "test_success_per_run": float(oks.mean()), "test_all": k / n,
-            "test_all_ci95": [max(0.0, centre - half), min(1.0, centre + half)]}
+    return summary(task, algo_name, budget, steps, seeds, sec, np.stack(pays), np.stack(oks))
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--task", required=True, choices=sorted(TASKS))
+def fixed_row(task, seeds, runs):
+    """The row of a fixed policy (always command 0), tested as a trained seed is."""
+    import gymnax
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    env, params = gymnax.make(task)
+    tests = [greedy_test(lambda obs: jnp.int32(0), env, params, task,
+                         jax.random.PRNGKey(10_000 + i), runs) for i in range(seeds)]
+    pays, oks = (np.stack([np.asarray(t[j]) for t in tests]) for j in (0, 1))
+    return summary(task, "fixed", "none (no training)", 0, seeds, 0.0, pays, oks)
+
+
+def has_rejax():
+    import importlib.util
+    return importlib.util.find_spec("rejax") is not None
+
+
+#: --tiny: the smallest run of the same code (tests/test_sweeps.py).
+TINY = dict(task="CartPole-v1", algos=["ppo"], steps=[512.0], seeds=2, test_runs=2)
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 epilog="--tiny without rejax skips the peers' training: "
+                                        "see the module docstring")
+    ap.add_argument("--task", default=None, choices=sorted(TASKS), help="(required)")
     ap.add_argument("--algos", nargs="+", default=["ppo", "dqn"])
     ap.add_argument("--steps", nargs="*", type=float, default=[],
                     help="environment steps per seed (e.g. fqjax's steps per learner)")
@@ -143,22 +189,38 @@ def main():
                     help="a wall-clock budget for the whole run of --seeds seeds")
     ap.add_argument("--seeds", type=int, default=16)
     ap.add_argument("--test-runs", type=int, default=10)
-    ap.add_argument("--out", required=True)
-    args = ap.parse_args()
+    ap.add_argument("--out", required=True, help="the JSON file to write")
+    ap.add_argument("--tiny", action="store_true",
+                    help="the test's run (tests/test_sweeps.py): CartPole-v1, PPO at 512 steps x "
+                         "2 seeds, 2 test runs; without rejax (fqjax's venv) a fixed policy "
+                         "through the same test and JSON; writes only --out")
+    args = ap.parse_args(argv)
+    if args.tiny:
+        ap.set_defaults(**TINY)
+        args = ap.parse_args(argv)
+    if args.task is None:
+        ap.error("--task is required")
+    return args
+
+
+def main(argv=None):
+    args = parse_args(argv)
     rows = []
+    if args.tiny and not has_rejax():
+        rows.append(fixed_row(args.task, args.seeds, args.test_runs))
+        print(json.dumps(rows[-1]), "(rejax is not installed: its training skipped)", flush=True)
+        args.algos = []
     for algo in args.algos:
         for steps in args.steps:
-            r = row(algo, args.task, steps, args.seeds, args.test_runs, "equal env steps")
-            rows.append(r)
-            print(json.dumps(r), flush=True)
+            rows.append(row(algo, args.task, steps, args.seeds, args.test_runs, "equal env steps"))
+            print(json.dumps(rows[-1]), flush=True)
         if args.seconds:
             probe = 20_000
             _, _, sec = train_seeds(algo, args.task, probe, args.seeds)
             steps = max(probe, int(probe * args.seconds / sec))
-            r = row(algo, args.task, steps, args.seeds, args.test_runs,
-                    f"equal wall time ({args.seconds:.0f} s)")
-            rows.append(r)
-            print(json.dumps(r), flush=True)
+            rows.append(row(algo, args.task, steps, args.seeds, args.test_runs,
+                            f"equal wall time ({args.seconds:.0f} s)"))
+            print(json.dumps(rows[-1]), flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
 

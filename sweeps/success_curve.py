@@ -14,8 +14,9 @@ greedily, 10 runs for each of the block's 10 FCSs), then the final test (10 runs
 from the env's test starts, ``fqjax.evaluate``).
 
 The stops train with the payoff pick (the trials do not depend on the pick) and the
-re-test is run here, the same runs ``fqjax.train`` would run, so that a stop counts
-one re-test, as a run of that length does. Environment steps are counted two ways:
+re-test is ``fqjax.retest`` on the block's FCSs (the pick and the runs of
+``fqjax.train(best="retest")``), so that a stop counts one re-test, as a run of that
+length does. Environment steps are counted two ways:
 the training trials' (``Result.steps``), and those plus the re-test's (the greedy
 runs that pick the best FCS are steps of the environment too: 100 runs). The final
 test's runs are not counted, as for every peer. Seconds: wall time in ``fqjax.train``
@@ -25,64 +26,13 @@ time for the same (all cores).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
-from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import fqjax
-from fqjax import keys
-from fqjax.app.bench import machine_facts
-from fqjax.learner.protocol import best_trial
-from fqjax.learner.rollout import test_run
-from fqjax.studies import stats
-from fqjax.xla_options import compiler_options
-
-
-def retest_program(config, env):
-    """jit(f(learner keys [n, 2], FCSs i32[n, F, rules], params [n]) -> (i32[n], f32[n, F])):
-    ``best="retest"``'s re-test of each learner's F FCSs (the same runs:
-    ``keys.retest_key``, ``env.num_test_starts`` of them): its env steps in all, and
-    each FCS's mean payoff (the score ``fqjax.train`` picks by)."""
-    runs = env.num_test_starts
-
-    def one(lkey, fcs_set, params):
-        def per_fcs(w):
-            r = jax.vmap(lambda i: test_run(keys.retest_key(lkey, i), w, i % runs, params,
-                                            config, env))(jnp.arange(runs))
-            return r.steps.sum(), r.payoff.mean()
-        steps, score = jax.vmap(per_fcs)(fcs_set)
-        return steps.sum(), score
-    # fqjax's own options (YNNPACK fusions off): with the small-loop option that
-    # ``import fqjax`` sets, XLA:CPU cannot compile this loop with them on
-    # ("Fusion kind not implemented on CPU").
-    return jax.jit(jax.vmap(one), compiler_options=compiler_options())
-
-
-def retest(result, winners, program):
-    """(best FCS i32[N, rules], its score f32[N], re-test steps i64[N]) of the last
-    block's FCSs ``winners`` [N, F, rules], picked as ``fqjax.train`` picks
-    (``best_trial``: the highest score, ties to the latest); the learners split over
-    the local devices."""
-    n = result.num_learners
-    lkeys = np.asarray(keys.learner_keys(jnp.asarray(result.key), jnp.asarray(result.learner_ids)))
-    winners = np.asarray(winners, np.int32)
-    devices = jax.local_devices()
-    per = -(-n // len(devices))
-    parts = []
-    for d, lo in zip(devices, range(0, n, per)):
-        sl = slice(lo, lo + per)
-        args = (lkeys[sl], winners[sl], jax.tree.map(lambda x: x[sl], result.params))
-        parts.append(program(*jax.device_put(args, d)))   # dispatched: the devices overlap
-    steps = np.concatenate([np.asarray(s) for s, _ in parts]).astype(np.int64)
-    score = np.concatenate([np.asarray(sc) for _, sc in parts])
-    j = best_trial(score)
-    rows = np.arange(n)
-    return winners[rows, j], score[rows, j], steps
 
 
 def cpu_seconds():
@@ -90,69 +40,103 @@ def cpu_seconds():
     return t.user + t.system
 
 
-def main():
+#: --tiny: the smallest run of the same code (tests/test_sweeps.py): two stops of 1 block.
+TINY = dict(task="CartPole-v1", learners=4, blocks=2, every=1, trials_per_block=2)
+
+
+def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--task", required=True)
+    ap.add_argument("--task", default=None, help="a task name (required)")
     ap.add_argument("--learners", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=2031)
     ap.add_argument("--stepping", default="lockstep", choices=("lockstep", "lanes"))
     ap.add_argument("--every", type=int, default=3, help="blocks between stops")
-    ap.add_argument("--out", required=True)
-    a = ap.parse_args()
+    ap.add_argument("--blocks", type=int, default=None, help="blocks (default: the paper's 30)")
+    ap.add_argument("--trials-per-block", type=int, default=None, help="(default 10)")
+    ap.add_argument("--out", required=True, help="the JSON file to write")
+    ap.add_argument("--tiny", action="store_true",
+                    help="the test's run (tests/test_sweeps.py): CartPole-v1, 4 learners, two "
+                         "stops of 1 block of 2 trials; writes only --out")
+    a = ap.parse_args(argv)
+    if a.tiny:
+        ap.set_defaults(**TINY)
+        a = ap.parse_args(argv)
+    if a.task is None:
+        ap.error("--task is required")
+    return a
+
+
+def setup(a):
+    """(env, Config, Params) of ``fqjax train --env TASK --selection optimistic``, checked
+    for what the stops need."""
     env = fqjax.make_env(a.task)
-    config = fqjax.default_config(env, selection="optimistic")
+    protocol = {k: v for k, v in (("blocks", a.blocks),
+                                  ("trials_per_block", a.trials_per_block)) if v is not None}
+    config = fqjax.default_config(env, selection="optimistic", **protocol)
     params = fqjax.default_params(config, env)
     if config.blocks % a.every:
         raise SystemExit(f"--every {a.every} must divide the protocol's {config.blocks} blocks")
     if float(params.epsilon) != 0.0:
         raise SystemExit("the defaults explore (epsilon > 0): stops would not equal shorter runs")
-    # Trained by payoff pick (no re-test inside train: the trials are the same), the
-    # re-test run and timed here, so that each stop counts one re-test, as a run of
-    # that length would.
+    return env, config, params
+
+
+def stop_row(a, config, result, stop, clocks, pick_s, retest_steps, fcs):
+    """One stop: the final test of the picked FCSs, env steps two ways, the seconds."""
+    _, suc = fqjax.evaluate(result, fcs)
+    every = suc.all(axis=1)
+    rate, lo, hi = fqjax.wilson_ci(int(every.sum()), every.size)
+    train_steps = result.steps.sum(axis=1).astype(np.float64)
+    return {"blocks": stop, "trials": stop * config.trials_per_block,
+            "train_steps_per_learner": float(train_steps.mean()),
+            "retest_steps_per_learner": float(retest_steps.mean()),
+            "steps_per_learner": float((train_steps + retest_steps).mean()),
+            "test_all": rate, "test_all_ci95": [lo, hi],
+            "test_success_per_run": float(suc.mean()),
+            "train_wall_s": clocks[0] + pick_s[0], "train_cpu_s": clocks[1] + pick_s[1],
+            "retest_wall_s": pick_s[0]}
+
+
+def curve(a, env, config, params):
+    """The rows of every stop: train ``--every`` blocks more (payoff pick), re-test the
+    last block's FCSs as ``best="retest"`` would, test the pick."""
     part = config.replace(blocks=a.every, best="payoff")
-    program = retest_program(config, env)
-    result, train_wall, train_cpu, rows = None, 0.0, 0.0, []
+    result, clocks, rows = None, [0.0, 0.0], []
     for stop in range(a.every, config.blocks + 1, a.every):
         seen = {}
         w0, c0 = time.perf_counter(), cpu_seconds()
         result = fqjax.train(None if result else a.seed, part, params, a.learners, env,
                              init=result, stepping=a.stepping,
                              callback=lambda b, out: seen.update(out=out))
-        train_wall += time.perf_counter() - w0
-        train_cpu += cpu_seconds() - c0
+        clocks = [clocks[0] + time.perf_counter() - w0, clocks[1] + cpu_seconds() - c0]
         w0, c0 = time.perf_counter(), cpu_seconds()
         if config.best == "retest":
-            fcs, _, retest_steps = retest(result, seen["out"].winners, program)
+            fcs, _, retest_steps = fqjax.retest(result, seen["out"].winners)
         else:
             fcs, retest_steps = result.best_fcs, np.zeros(a.learners, np.int64)
-        pick_wall, pick_cpu = time.perf_counter() - w0, cpu_seconds() - c0
-        _, suc = fqjax.evaluate(result, fcs)
-        every = suc.all(axis=1)
-        rate, lo, hi = stats.wilson_ci(int(every.sum()), every.size)
-        train_steps = result.steps.sum(axis=1).astype(np.float64)
-        row = {"blocks": stop, "trials": stop * config.trials_per_block,
-               "train_steps_per_learner": float(train_steps.mean()),
-               "retest_steps_per_learner": float(retest_steps.mean()),
-               "steps_per_learner": float((train_steps + retest_steps).mean()),
-               "test_all": rate, "test_all_ci95": [lo, hi],
-               "test_success_per_run": float(suc.mean()),
-               "train_wall_s": train_wall + pick_wall, "train_cpu_s": train_cpu + pick_cpu,
-               "retest_wall_s": pick_wall}
-        rows.append(row)
-        print(f"{a.task} block {stop}: {rate:.3f} [{lo:.3f}, {hi:.3f}] from all 10 starts; "
-              f"steps per learner {row['train_steps_per_learner']:,.0f} training "
-              f"+ {row['retest_steps_per_learner']:,.0f} re-test; {row['train_wall_s']:.0f} s "
-              f"wall ({pick_wall:.0f} s of it the re-test), {row['train_cpu_s']:.0f} s CPU",
-              flush=True)
+        pick_s = (time.perf_counter() - w0, cpu_seconds() - c0)
+        rows.append(stop_row(a, config, result, stop, clocks, pick_s, retest_steps, fcs))
+        r = rows[-1]
+        print(f"{a.task} block {stop}: {r['test_all']:.3f} [{r['test_all_ci95'][0]:.3f}, "
+              f"{r['test_all_ci95'][1]:.3f}] from all 10 starts; steps per learner "
+              f"{r['train_steps_per_learner']:,.0f} training + "
+              f"{r['retest_steps_per_learner']:,.0f} re-test; {r['train_wall_s']:.0f} s wall "
+              f"({pick_s[0]:.0f} s of it the re-test), {r['train_cpu_s']:.0f} s CPU", flush=True)
+    return rows
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    env, config, params = setup(a)
+    rows = curve(a, env, config, params)
+    given = {k: v for k, v in vars(a).items() if v is not None and v is not False}
     doc = {"task": a.task, "learners": a.learners, "seed": a.seed, "stepping": a.stepping,
            "command": "python sweeps/success_curve.py " + " ".join(
-               f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items()),
-           "best": config.best, "cpu": machine_facts()["cpu"], "devices": len(jax.devices()),
-           "curve": rows}
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(a.out).with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=1) + "\n")
-    tmp.replace(a.out)
+               f"--{k.replace('_', '-')}" + ("" if v is True else f" {v}")
+               for k, v in given.items()),
+           "best": config.best, "cpu": fqjax.machine_facts()["cpu"],
+           "devices": len(jax.devices()), "curve": rows}
+    fqjax.write_json(a.out, doc)
 
 
 if __name__ == "__main__":

@@ -4,14 +4,14 @@ the JSONs the other scripts wrote; prints each method's steps and seconds to 90%
 
     python sweeps/success_figure.py --task CartPole-v1
 
-Reads ``docs/gymnax_defaults/TASK_curve.json`` (``sweeps/success_curve.py``),
-``docs/tile_sarsa/TASK.json`` (``sweeps/tile_sarsa.py --test-every``) and
-``docs/gymnax_defaults/peers_TASK*.json`` (``sweeps/peers_gymnax.py``: each PPO or
-DQN point is its own training to that budget); draws
-``docs/gymnax_defaults/TASK_vs_steps.png``. "To 90%": the first stop (fuzzy, tile)
-or the smallest budget (PPO, DQN) whose success is at least 0.9, with its steps per
-learner (seed) and the wall seconds of the run that reached it; the fuzzy learner's
-steps both without and with its re-test's.
+Reads (under ``--docs``, default docs/) ``gymnax_defaults/TASK_curve.json``
+(``sweeps/success_curve.py``), ``tile_sarsa/TASK.json`` (``sweeps/tile_sarsa.py
+--test-every``) and ``gymnax_defaults/peers_TASK*.json`` (``sweeps/peers_gymnax.py``:
+each PPO or DQN point is its own training to that budget); draws
+``gymnax_defaults/TASK_vs_steps.png`` there (or at ``--out``). "To 90%": the first stop
+(fuzzy, tile) or the smallest budget (PPO, DQN) whose success is at least 0.9, with
+its steps per learner (seed) and the wall seconds of the run that reached it; the fuzzy
+learner's steps both without and with its re-test's.
 """
 from __future__ import annotations
 
@@ -19,13 +19,16 @@ import argparse
 import json
 from pathlib import Path
 
+import fqjax
+
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
 
-def series(task):
+def series(task, docs=DOCS):
     """{label: [(steps per learner, success, (lo, hi), seconds of the run, count)]}."""
     out = {}
-    d = DOCS / "gymnax_defaults"
+    docs = Path(docs)
+    d = docs / "gymnax_defaults"
     curve = d / f"{task}_curve.json"
     if curve.exists():
         c = json.loads(curve.read_text())
@@ -37,7 +40,7 @@ def series(task):
             out[f"fqjax optimistic, {n} learners (training + re-test steps)"] = [
                 (r["steps_per_learner"], r["test_all"], r["test_all_ci95"], r["train_wall_s"], n)
                 for r in c["curve"]]
-    tile = DOCS / "tile_sarsa" / f"{task}.json"
+    tile = docs / "tile_sarsa" / f"{task}.json"
     if tile.exists():
         t = json.loads(tile.read_text())
         if "curve" in t:
@@ -64,27 +67,24 @@ def to_target(points, target=0.9):
     return None
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--task", required=True)
-    ap.add_argument("--target", type=float, default=0.9)
-    a = ap.parse_args()
-    s = series(a.task)
-    if not s:
-        raise SystemExit(f"no results for {a.task} under {DOCS}")
-    print(f"| {a.task}: method | most steps tried | success there | steps to {a.target:.0%} "
-          f"| wall s of that run |")
-    print("|---|---:|---|---:|---:|")
+def table(task, s, target):
+    """The Markdown table: per method its largest budget's success and the steps (and
+    seconds) to ``target``."""
+    lines = [f"| {task}: method | most steps tried | success there | steps to {target:.0%} "
+             "| wall s of that run |", "|---|---:|---|---:|---:|"]
     for label, pts in s.items():
-        hit = to_target(pts, a.target)
+        hit = to_target(pts, target)
         last = pts[-1]
         where = ("not reached" if hit is None else f"{hit[0]:,.0f}")
         sec = "" if hit is None or hit[1] is None else f"{hit[1]:.0f}"
-        print(f"| {label} | {last[0]:,.0f} | {last[1]:.3f} [{last[2][0]:.3f}, {last[2][1]:.3f}] "
-              f"| {where} | {sec} |")
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+        lines.append(f"| {label} | {last[0]:,.0f} | {last[1]:.3f} [{last[2][0]:.3f}, "
+                     f"{last[2][1]:.3f}] | {where} | {sec} |")
+    return "\n".join(lines)
+
+
+def figure(task, s, target, path):
+    """Success against steps per learner, every method, 95% CIs shaded."""
+    plt = fqjax.pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
     for label, pts in s.items():
         x = [p[0] for p in pts]
@@ -94,16 +94,50 @@ def main():
         style = "o-" if len(pts) > 3 else "s--"
         line, = ax.plot(x, y, style, ms=3.5, label=label)
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.12, lw=0)
-    ax.axhline(a.target, color="grey", lw=0.8, ls=":")
+    ax.axhline(target, color="grey", lw=0.8, ls=":")
     ax.set_xscale("log")
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("environment steps per learner (seed)")
     ax.set_ylabel("succeeds from all 10 test starts")
-    ax.set_title(f"{a.task}: success against environment steps (95% CIs shaded)")
+    ax.set_title(f"{task}: success against environment steps (95% CIs shaded)")
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2)
     fig.tight_layout()
-    path = DOCS / "gymnax_defaults" / f"{a.task}_vs_steps.png"
-    fig.savefig(path, dpi=110)
+    fqjax.save_figure(fig, path, dpi=110, bbox_inches=None)
+    plt.close(fig)
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", default=None, help="a gymnax task (required)")
+    ap.add_argument("--target", type=float, default=0.9)
+    ap.add_argument("--docs", default=str(DOCS), help="the folder the JSONs are read from")
+    ap.add_argument("--out", default=None,
+                    help="the figure (a .png path, or a folder for TASK_vs_steps.png; default "
+                         "DOCS/gymnax_defaults/)")
+    ap.add_argument("--tiny", action="store_true",
+                    help="the test's run (tests/test_sweeps.py): CartPole-v1 from docs/ (read "
+                         "only); writes only under --out")
+    a = ap.parse_args(argv)
+    if a.tiny:
+        if a.out is None:
+            ap.error("--tiny writes its figure to --out only: give --out")
+        ap.set_defaults(task="CartPole-v1")
+        a = ap.parse_args(argv)
+    if a.task is None:
+        ap.error("--task is required")
+    return a
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    s = series(a.task, a.docs)
+    if not s:
+        raise SystemExit(f"no results for {a.task} under {a.docs}")
+    print(table(a.task, s, a.target))
+    path = Path(a.docs) / "gymnax_defaults" if a.out is None else Path(a.out)
+    if path.suffix != ".png":
+        path = path / f"{a.task}_vs_steps.png"
+    figure(a.task, s, a.target, path)
     print(f"wrote {path}")
 
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import time
 from pathlib import Path
 
@@ -43,7 +42,6 @@ import jax.numpy as jnp
 import numpy as np
 
 import fqjax
-from fqjax.studies import stats
 
 TILINGS, GRID = 8, 8
 ALPHA, LAMBDA, GAMMA = 0.5, 0.9, 1.0
@@ -72,25 +70,23 @@ def tile_coder(ranges):
     return len(pairs) * TILINGS * per_tiling, len(pairs) * TILINGS, active
 
 
-def make_run(env, trials, test_runs=10, test_every=None, lam=LAMBDA, alpha_total=ALPHA):
-    """The jitted, seed-vmapped run (lam: the trace decay; alpha_total: the step size
-    over all active tiles, the book's 0.5 of "alpha = 0.5 / 8")."""
+def q_of(w, idx):
+    """Each command's value at the active tiles ``idx``: f32[commands]."""
+    return w[:, idx].sum(axis=1)
+
+
+def greedy(q, key):
+    """The greedy command, ties broken at random."""
+    u = jax.random.uniform(key, q.shape)
+    return jnp.argmax(jnp.where(q == q.max(), u, -1.0))
+
+
+def env_calls(env):
+    """(reset(key, start), step(state, command, key)) of ``env`` at its own numbers,
+    with the noise the env protocol asks for drawn from the key."""
     params = env.params
-    config = fqjax.default_config(env, 2)                       # its centres: each input's range
-    ranges = [(c[0], c[-1]) for c in config.centers]
-    n_feat, n_active, active = tile_coder(ranges)
-    k = len(env.command_names)
-    alpha = alpha_total / n_active
     n_noise = getattr(env, "noise_size", 0)
     n_reset = getattr(env, "reset_noise_size", 0)
-    T = env.max_steps
-
-    def q_of(w, idx):
-        return w[:, idx].sum(axis=1)                             # f32[commands]
-
-    def greedy(q, key):
-        u = jax.random.uniform(key, q.shape)
-        return jnp.argmax(jnp.where(q == q.max(), u, -1.0))
 
     def reset(key, start):
         k_reset, _ = jax.random.split(key)
@@ -98,57 +94,70 @@ def make_run(env, trials, test_runs=10, test_every=None, lam=LAMBDA, alpha_total
 
     def step(state, a, key):
         return env.step(state, a, key, jax.random.normal(key, (n_noise,)), params)
+    return reset, step
+
+
+def make_trial(env, active, alpha, lam):
+    """trial(w, key) -> (w, (steps, success)): one training episode of Sarsa(lambda)
+    from a random start, replacing traces, a terminal step bootstrapping nothing."""
+    reset, step = env_calls(env)
 
     def trial(w, key):
         k_start, k_run = jax.random.split(key)
-        state, obs = reset(k_run, env.random_start(k_start, params))
+        state, obs = reset(k_run, env.random_start(k_start, env.params))
         idx = active(obs)
         a = greedy(q_of(w, idx), jax.random.fold_in(k_run, 10**6))
-        e = jnp.zeros_like(w)
 
         def body(carry, t):
             w, e, state, idx, a, done, steps = carry
-            key = jax.random.fold_in(k_run, t)
-            k_step, k_tie = jax.random.split(key)
+            k_step, k_tie = jax.random.split(jax.random.fold_in(k_run, t))
             s2, obs2, r, term = step(state, a, k_step)
             idx2 = active(jnp.asarray(obs2, jnp.float32))
             q2 = q_of(w, idx2)
             a2 = greedy(q2, k_tie)
-            target = r + jnp.where(term, 0.0, GAMMA * q2[a2])
-            delta = target - q_of(w, idx)[a]
-            e = GAMMA * lam * e
-            e = e.at[a, idx].set(1.0)                            # replacing traces
+            delta = r + jnp.where(term, 0.0, GAMMA * q2[a2]) - q_of(w, idx)[a]
+            e = (GAMMA * lam * e).at[a, idx].set(1.0)            # replacing traces
             live = ~done
             w = jnp.where(live, w + alpha * delta * e, w)
             state = jax.tree.map(lambda o, n: jnp.where(live, n, o), state, s2)
-            done2 = done | jnp.asarray(term, bool)
-            carry = (w, e, state, jnp.where(live, idx2, idx), jnp.where(live, a2, a),
-                     done2, steps + live.astype(jnp.int32))
-            return carry, None
+            return (w, e, state, jnp.where(live, idx2, idx), jnp.where(live, a2, a),
+                    done | jnp.asarray(term, bool), steps + live.astype(jnp.int32)), None
 
-        init = (w, e, state, idx, a, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
-        (w, _, state, _, _, done, steps), _ = jax.lax.scan(body, init, jnp.arange(T))
-        return w, (steps, jnp.asarray(env.success(state, params), bool))
+        init = (w, jnp.zeros_like(w), state, idx, a, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
+        (w, _, state, _, _, _, steps), _ = jax.lax.scan(body, init, jnp.arange(env.max_steps))
+        return w, (steps, jnp.asarray(env.success(state, env.params), bool))
+    return trial
 
-    def test(w, key):
-        def one(i):
-            kk = jax.random.fold_in(key, i)
-            k_start, k_run = jax.random.split(kk)
-            state, obs = reset(k_run, env.test_start(i, k_start, params))
 
-            def body(carry, t):
-                state, obs, done = carry
-                k_step, k_tie = jax.random.split(jax.random.fold_in(k_run, t))
-                a = greedy(q_of(w, active(jnp.asarray(obs, jnp.float32))), k_tie)
-                s2, obs2, _, term = step(state, a, k_step)
-                state = jax.tree.map(lambda o, n: jnp.where(done, o, n), state, s2)
-                obs = jnp.where(done, obs, obs2)
-                return (state, obs, done | jnp.asarray(term, bool)), None
-            (state, _, _), _ = jax.lax.scan(body, (state, jnp.asarray(obs, jnp.float32),
-                                                   jnp.zeros((), bool)), jnp.arange(T))
-            return jnp.asarray(env.success(state, params), bool)
-        return jax.vmap(one)(jnp.arange(test_runs))
+def make_test(env, active, test_runs):
+    """test(w, key) -> bool[test_runs]: the greedy policy of ``w`` from the env's test
+    starts, run i with key ``fold_in(key, i)``."""
+    reset, step = env_calls(env)
 
+    def one(w, key, i):
+        k_start, k_run = jax.random.split(jax.random.fold_in(key, i))
+        state, obs = reset(k_run, env.test_start(i, k_start, env.params))
+
+        def body(carry, t):
+            state, obs, done = carry
+            k_step, k_tie = jax.random.split(jax.random.fold_in(k_run, t))
+            a = greedy(q_of(w, active(jnp.asarray(obs, jnp.float32))), k_tie)
+            s2, obs2, _, term = step(state, a, k_step)
+            state = jax.tree.map(lambda o, n: jnp.where(done, o, n), state, s2)
+            return (state, jnp.where(done, obs, obs2), done | jnp.asarray(term, bool)), None
+        (state, _, _), _ = jax.lax.scan(body, (state, jnp.asarray(obs, jnp.float32),
+                                               jnp.zeros((), bool)), jnp.arange(env.max_steps))
+        return jnp.asarray(env.success(state, env.params), bool)
+    return lambda w, key: jax.vmap(lambda i: one(w, key, i))(jnp.arange(test_runs))
+
+
+def make_run(env, trials, test_runs=10, test_every=None, lam=LAMBDA, alpha_total=ALPHA):
+    """The jitted, seed-vmapped run (lam: the trace decay; alpha_total: the step size
+    over all active tiles, the book's 0.5 of "alpha = 0.5 / 8")."""
+    config = fqjax.default_config(env, 2)                       # its centres: each input's range
+    n_feat, n_active, active = tile_coder([(c[0], c[-1]) for c in config.centers])
+    trial = make_trial(env, active, alpha_total / n_active, lam)
+    test = make_test(env, active, test_runs)
     every = trials if test_every is None else test_every
 
     def segment(w, seg_keys, k_test):
@@ -159,7 +168,7 @@ def make_run(env, trials, test_runs=10, test_every=None, lam=LAMBDA, alpha_total
         """(steps [trials], success [trials], the test [stops, test_runs]) of one seed,
         tested after every ``every`` trials (the same test runs each stop)."""
         k_train, k_test = jax.random.split(key)
-        w = jnp.zeros((k, n_feat), jnp.float32)
+        w = jnp.zeros((len(env.command_names), n_feat), jnp.float32)
         seg_keys = jax.random.split(k_train, trials).reshape(trials // every, every, -1)
         _, (steps, success, tests) = jax.lax.scan(lambda w, ks: segment(w, ks, k_test), w,
                                                   seg_keys)
@@ -168,7 +177,11 @@ def make_run(env, trials, test_runs=10, test_every=None, lam=LAMBDA, alpha_total
     return jax.jit(jax.vmap(run)), n_feat, n_active
 
 
-def main():
+#: --tiny: the smallest run of the same code (tests/test_sweeps.py).
+TINY = dict(task="CartPole-v1", seeds=2, trials=2, test_every=1, test_runs=2, max_steps=20)
+
+
+def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--task", default="MountainCar-v0")
     ap.add_argument("--seeds", type=int, default=256)
@@ -178,27 +191,33 @@ def main():
     ap.add_argument("--test-every", type=int, default=None, metavar="K",
                     help="also test after every K trials (the curve of success against "
                          "env steps); K divides --trials")
+    ap.add_argument("--test-runs", type=int, default=10, help="greedy test runs per stop")
     ap.add_argument("--lam", type=float, default=LAMBDA,
                     help="the trace decay (0: one-step Sarsa, the book's Fig. 10.2)")
     ap.add_argument("--alpha", type=float, default=ALPHA,
                     help="the step size over all active tiles (0.5: alpha = 0.5 / 8 a tiling)")
-    ap.add_argument("--out", default=None)
+    ap.add_argument("--out", default=None, help="the JSON file to write")
     ap.add_argument("--compare", default=None, metavar="RESULT",
                     help="a saved fqjax run (result.npz) of the same task to draw beside")
-    a = ap.parse_args()
-    env = fqjax.make_env(a.task, **({} if a.max_steps is None else {"max_steps": a.max_steps}))
+    ap.add_argument("--tiny", action="store_true",
+                    help="the test's run (tests/test_sweeps.py): CartPole-v1 at 20 steps a "
+                         "trial, 2 seeds x 2 trials, a test of 2 runs after each; writes only "
+                         "--out")
+    a = ap.parse_args(argv)
+    if a.tiny:
+        ap.set_defaults(**TINY)
+        a = ap.parse_args(argv)
     if a.test_every is not None and (a.test_every < 1 or a.trials % a.test_every):
-        raise SystemExit(f"--test-every {a.test_every} must divide --trials {a.trials}")
-    run, n_feat, n_active = make_run(env, a.trials, test_every=a.test_every, lam=a.lam,
-                                     alpha_total=a.alpha)
-    keys = jax.random.split(jax.random.PRNGKey(a.seed), a.seeds)
-    t0 = time.perf_counter()
-    steps, success, tests = jax.block_until_ready(run(keys))
-    wall = time.perf_counter() - t0
-    steps, success, tests = (np.asarray(x) for x in (steps, success, tests))
+        ap.error(f"--test-every {a.test_every} must divide --trials {a.trials}")
+    return a
+
+
+def summarise(a, env, n_feat, n_active, steps, success, tests, wall):
+    """The JSON row of a run: the last test's success from all runs (Wilson CI), the
+    training's steps, and with ``--test-every`` the curve of every stop."""
     test = tests[:, -1]
     every = test.all(axis=1)
-    rate, lo, hi = stats.wilson_ci(int(every.sum()), every.size)
+    rate, lo, hi = fqjax.wilson_ci(int(every.sum()), every.size)
     row = {"task": a.task, "method": "tile-coded Sarsa(lambda)", "seeds": a.seeds,
            "seed": a.seed, "trials": a.trials, "max_steps": env.max_steps,
            "features_per_command": n_feat, "active_tiles": n_active,
@@ -210,25 +229,40 @@ def main():
            "steps_per_trial_mean": steps.mean(0).tolist(),
            "trials_at_time_limit": int((steps >= env.max_steps).sum()), "wall_s": wall}
     if a.test_every:
-        every_k = a.test_every
+        k = a.test_every
         row["curve"] = [
-            {"trials": (j + 1) * every_k,
-             "steps_per_learner": float(steps[:, :(j + 1) * every_k].sum(1).mean()),
-             "test_all": stats.wilson_ci(int(t.all(1).sum()), len(t))[0],
-             "test_all_ci95": list(stats.wilson_ci(int(t.all(1).sum()), len(t))[1:])}
+            {"trials": (j + 1) * k,
+             "steps_per_learner": float(steps[:, :(j + 1) * k].sum(1).mean()),
+             "test_all": fqjax.wilson_ci(int(t.all(1).sum()), len(t))[0],
+             "test_all_ci95": list(fqjax.wilson_ci(int(t.all(1).sum()), len(t))[1:])}
             for j, t in enumerate(np.moveaxis(tests, 1, 0))]
-        row["wall_s_note"] = f"with a test every {every_k} trials"
-    print(f"{a.task}: {a.seeds} seeds, {a.trials} trials; success from all 10 test starts "
-          f"{rate:.3f} [{lo:.3f}, {hi:.3f}], per run {test.mean():.3f}; last block success "
-          f"{row['success_last_block']:.3f}; steps per learner {row['steps_per_learner']:,.0f}; "
-          f"steps per trial 1/10/50/100/last: "
-          f"{', '.join(f'{steps.mean(0)[i]:.0f}' for i in (0, 9, 49, 99, a.trials - 1) if i < a.trials)}; "
+        row["wall_s_note"] = f"with a test every {k} trials"
+    return row
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    env = fqjax.make_env(a.task, **({} if a.max_steps is None else {"max_steps": a.max_steps}))
+    run, n_feat, n_active = make_run(env, a.trials, test_runs=a.test_runs,
+                                     test_every=a.test_every, lam=a.lam, alpha_total=a.alpha)
+    keys = jax.random.split(jax.random.PRNGKey(a.seed), a.seeds)
+    t0 = time.perf_counter()
+    steps, success, tests = jax.block_until_ready(run(keys))
+    wall = time.perf_counter() - t0
+    steps, success, tests = (np.asarray(x) for x in (steps, success, tests))
+    row = summarise(a, env, n_feat, n_active, steps, success, tests, wall)
+    shown = ", ".join(f"{steps.mean(0)[i]:.0f}" for i in (0, 9, 49, 99, a.trials - 1)
+                      if i < a.trials)
+    print(f"{a.task}: {a.seeds} seeds, {a.trials} trials; success from all "
+          f"{a.test_runs} test starts {row['test_all']:.3f} [{row['test_all_ci95'][0]:.3f}, "
+          f"{row['test_all_ci95'][1]:.3f}], per run {row['test_success_per_run']:.3f}; last "
+          f"block success {row['success_last_block']:.3f}; steps per learner "
+          f"{row['steps_per_learner']:,.0f}; steps per trial 1/10/50/100/last: {shown}; "
           f"{wall:.1f} s (compile included)")
     if a.compare:
         row["fuzzy"] = compare(a.compare, row, a.out)
     if a.out:
-        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(json.dumps(row, indent=1) + "\n")
+        fqjax.write_json(a.out, row)
 
 
 def compare(path, row, out):
@@ -237,15 +271,13 @@ def compare(path, row, out):
     r = fqjax.load_result(path)
     _, suc = fqjax.evaluate(r)
     every = suc.all(axis=1)
-    rate, lo, hi = stats.wilson_ci(int(every.sum()), every.size)
+    rate, lo, hi = fqjax.wilson_ci(int(every.sum()), every.size)
     steps = np.asarray(r.steps)
     fuzzy = {"result": str(path), "learners": int(steps.shape[0]), "test_all": rate,
              "test_all_ci95": [lo, hi], "steps_per_learner": float(steps.sum(1).mean()),
              "steps_per_trial_mean": steps.mean(0).tolist()}
     if out:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        plt = fqjax.pyplot()
         fig, ax = plt.subplots(figsize=(6, 3.6))
         x = np.arange(1, len(row["steps_per_trial_mean"]) + 1)
         ax.plot(x, row["steps_per_trial_mean"],
@@ -258,7 +290,8 @@ def compare(path, row, out):
         ax.set_title(f"{row['task']} (time limit {row['max_steps']} steps)")
         ax.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(Path(out).with_suffix(".png"), dpi=110)
+        fqjax.save_figure(fig, Path(out).with_suffix(".png"), dpi=110, bbox_inches=None)
+        plt.close(fig)
     return fuzzy
 
 

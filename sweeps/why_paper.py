@@ -32,7 +32,7 @@ import argparse
 import json
 from pathlib import Path
 
-import fqjax  # noqa: F401  (gives JAX one CPU device per core before it starts)
+import fqjax
 
 #: The best confirmed sample of the GA-every-step search (docs/search_step/): its
 #: training payoff rises (0.03 -> 0.48) although its FCSs fail the test.
@@ -48,12 +48,10 @@ RUNS = (("paper, ν = 1 (default)", "paper", {}, {}),
 
 def wheel(fitness, p_mut):
     """Selection probabilities [N, rules, K] of the `paper` GA: roulette over the
-    fitness (guarded as `fqjax.core.ga.roulette` does), then mutation to a uniform
-    action with probability p_m."""
+    fitness (its weights guarded as the GA's roulette guards them:
+    ``fqjax.wheel_weights``), then mutation to a uniform action with probability p_m."""
     import numpy as np
-
-    from fqjax.core import ga
-    w = np.asarray(ga.wheel_weights(np.moveaxis(fitness, -1, 1)), np.float64)
+    w = np.asarray(fqjax.wheel_weights(np.moveaxis(fitness, -1, 1)), np.float64)
     w = np.moveaxis(w / w.sum(1, keepdims=True), 1, -1)
     return (1 - p_mut) * w + p_mut / w.shape[-1]
 
@@ -98,7 +96,7 @@ def analyse(result, selection, params):
     for name, fcs in (("best_fcs", None),
                       ("argmax_fitness", np.argmax(s.fitness, -1).astype(np.int32)),
                       ("argmax_q", np.argmax(s.q, -1).astype(np.int32))):
-        _, suc = fqjax.test_fcs(result, fcs)
+        _, suc = fqjax.evaluate(result, fcs)
         tests[name] = float(suc.all(axis=1).mean())
     return {"test_both": tests, "p_top": p_top, "p_best_q": p_best_q, "rho": rho,
             "fitness_by_command": (f / float(params.eta)).mean(axis=(0, 1)),
@@ -119,54 +117,74 @@ def search_samples(paths):
     return np.asarray(vals), np.asarray(best)
 
 
-def main():
-    ap = argparse.ArgumentParser()
+#: --tiny: the smallest run of the same code (tests/test_sweeps.py): the default paper
+#: mode and the egreedy yardstick, panel (d) from the shipped paper-mode search.
+TINY = dict(learners=4, runs=[0, len(RUNS) - 1], blocks=1, trials_per_block=2,
+            search=[str(Path(__file__).resolve().parents[1] / "docs" / "paper_search.json")])
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--learners", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/why_paper")
     ap.add_argument("--search", nargs="*", default=[],
                     help="mode_search JSON files of the paper mode, for panel (d)")
-    args = ap.parse_args()
+    ap.add_argument("--runs", type=int, nargs="+", default=list(range(len(RUNS))),
+                    help="the runs to train, by index (default: all 4)")
+    ap.add_argument("--blocks", type=int, default=None, help="blocks (default: the paper's 30)")
+    ap.add_argument("--trials-per-block", type=int, default=None, help="(default 10)")
+    ap.add_argument("--tiny", action="store_true",
+                    help="the test's run (tests/test_sweeps.py): the first and the last run, 4 "
+                         "learners, 1 block of 2 trials, panel (d) from docs/paper_search.json; "
+                         "writes only under --out")
+    args = ap.parse_args(argv)
+    if args.tiny:
+        ap.set_defaults(**TINY)
+        args = ap.parse_args(argv)
+    return args
+
+
+def summary_row(label, selection, structure, change, a, learners):
+    """One run's line of the JSON: the selection's sharpness, its agreement with q,
+    fitness and q per command, the tests."""
     import numpy as np
 
     from fqjax_envs.chase_ball import COMMANDS
-    from fqjax import files
-    from fqjax.app import figures as plots
+    return {"run": label, "selection": selection, **structure, **change,
+            "learners": learners,
+            "active_rules": int(a["p_top"].size),
+            "p_top_median": float(np.median(a["p_top"])),
+            "p_top_quantiles_5_95": np.quantile(a["p_top"], [0.05, 0.95]).round(4).tolist(),
+            "p_best_q_mean": float(a["p_best_q"].mean()),
+            "rank_corr_fitness_q_mean": (None if selection == "egreedy"
+                                         else float(np.nanmean(a["rho"]))),
+            "fitness_by_command": dict(zip(COMMANDS, a["fitness_by_command"].round(4).tolist())),
+            "q_by_command": dict(zip(COMMANDS, a["q_by_command"].round(4).tolist())),
+            **{k: a[k] for k in ("stop_share_best_fcs", "payoff_block1", "payoff_block30",
+                                 "test_both")}}
 
+
+def train_runs(args):
+    """Trains and reads every chosen run: (JSON rows, {label: analysis})."""
+    protocol = {k: v for k, v in (("blocks", args.blocks),
+                                  ("trials_per_block", args.trials_per_block)) if v is not None}
     summary, data = [], {}
-    for label, selection, structure, change in RUNS:
-        config = fqjax.Config(selection=selection, **structure)
+    for i in args.runs:
+        label, selection, structure, change = RUNS[i]
+        config = fqjax.Config(selection=selection, **structure, **protocol)
         p = fqjax.default_params(config).replace(**change)
         r = fqjax.train(args.seed, config, p, args.learners)
-        a = analyse(r, selection, p)
-        data[label] = a
-        row = {"run": label, "selection": selection, **structure, **change,
-               "learners": args.learners,
-               "active_rules": int(a["p_top"].size),
-               "p_top_median": float(np.median(a["p_top"])),
-               "p_top_quantiles_5_95": np.quantile(a["p_top"], [0.05, 0.95]).round(4).tolist(),
-               "p_best_q_mean": float(a["p_best_q"].mean()),
-               "rank_corr_fitness_q_mean": (None if selection == "egreedy"
-                                            else float(np.nanmean(a["rho"]))),
-               "fitness_by_command": dict(zip(COMMANDS, a["fitness_by_command"].round(4).tolist())),
-               "q_by_command": dict(zip(COMMANDS, a["q_by_command"].round(4).tolist())),
-               **{k: a[k] for k in ("stop_share_best_fcs", "payoff_block1", "payoff_block30",
-                                    "test_both")}}
-        summary.append(row)
-        print(json.dumps(row), flush=True)
-    out = Path(args.out)
-    report = {"runs": summary}
-    samples, confirmed = search_samples(args.search)
-    if samples.size:
-        report["search"] = {"files": args.search, "samples": int(samples.size),
-                            "samples_at_least_0.8": int((samples >= 0.8).sum()),
-                            "best_sample": float(samples.max()),
-                            "best_confirmed": float(confirmed.max())}
-        print(json.dumps(report["search"]), flush=True)
-    files.write_json(out / "why_paper.json", report)
+        data[label] = analyse(r, selection, p)
+        summary.append(summary_row(label, selection, structure, change, data[label],
+                                   args.learners))
+        print(json.dumps(summary[-1]), flush=True)
+    return summary, data
 
-    plt = plots._pyplot()
-    fig, ax = plt.subplots(1, 4 if samples.size else 3, figsize=(19 if samples.size else 15, 4.2))
+
+def selection_panels(ax, data):
+    """Panels (a) and (b): the selection's sharpness and its agreement with q."""
+    import numpy as np
     bins = np.linspace(0, 1, 41)
     for label, a in data.items():
         ax[0].hist(a["p_top"], bins=bins, histtype="step", density=True, label=label, lw=1.5)
@@ -180,32 +198,69 @@ def main():
     ax[1].set_xlabel("probability of the action with the highest q")
     ax[1].set_title("(b) does it pick the best-valued action?")
     ax[0].legend(fontsize=8)
+
+
+def correlation_panel(ax, data):
+    """Panel (c): the rank correlation of fitness and q (the accuracy-based runs)."""
+    import numpy as np
     rbins = np.linspace(-1, 1, 41)
-    for label, a in list(data.items())[:3]:
-        ax[2].hist(a["rho"][np.isfinite(a["rho"])], bins=rbins, histtype="step", density=True,
-                   label=label, lw=1.5)
-    ax[2].axvline(0, color="k", ls=":", lw=1)
-    ax[2].set_xlabel("rank correlation of f_m^k and q_m^k over the 6 actions")
-    ax[2].set_ylabel("density over active rules × learners")
-    ax[2].set_title("(c) is the accurate action the valuable one?")
-    ax[2].legend(fontsize=8)
+    for label, a in data.items():
+        if np.isfinite(a["rho"]).any():
+            ax.hist(a["rho"][np.isfinite(a["rho"])], bins=rbins, histtype="step", density=True,
+                    label=label, lw=1.5)
+    ax.axvline(0, color="k", ls=":", lw=1)
+    ax.set_xlabel("rank correlation of f_m^k and q_m^k over the 6 actions")
+    ax.set_ylabel("density over active rules × learners")
+    ax.set_title("(c) is the accurate action the valuable one?")
+    ax.legend(fontsize=8)
+
+
+def search_panel(ax, samples, confirmed):
+    """Panel (d): every sampled paper-mode configuration against the 80% bar."""
+    import numpy as np
+    step = 1 / 64
+    sb = np.arange(0, 1 + 2 * step, step) - step / 2
+    ax.hist(samples, bins=sb, color="C0",
+            label=f"{samples.size} sampled configs (4 or 8 seeds each)")
+    ax.plot(confirmed, np.full(confirmed.shape, 0.7), "g|", ms=12,
+            label=f"{confirmed.size} re-run on 128 seeds (best {confirmed.max():.0%})")
+    ax.axvline(0.8, color="r", ls="--", lw=1, label="the 80% bar")
+    ax.set_xlim(-0.02, 1.0)
+    ax.set_yscale("log")
+    ax.set_ylim(0.5, None)
+    ax.set_xlabel("learners behind the ball from both poses")
+    ax.set_ylabel("configurations")
+    ax.set_title("(d) every sampled paper-mode configuration")
+    ax.legend(fontsize=8)
+
+
+def figure(path, data, samples, confirmed):
+    """The figure: panels (a)-(c), and (d) when search files were given."""
+    plt = fqjax.pyplot()
+    fig, ax = plt.subplots(1, 4 if samples.size else 3, figsize=(19 if samples.size else 15, 4.2))
+    selection_panels(ax, data)
+    correlation_panel(ax[2], data)
     if samples.size:
-        step = 1 / 64
-        sb = np.arange(0, 1 + 2 * step, step) - step / 2
-        ax[3].hist(samples, bins=sb, color="C0",
-                   label=f"{samples.size} sampled configs (4 or 8 seeds each)")
-        ax[3].plot(confirmed, np.full(confirmed.shape, 0.7), "g|", ms=12,
-                   label=f"{confirmed.size} re-run on 128 seeds (best {confirmed.max():.0%})")
-        ax[3].axvline(0.8, color="r", ls="--", lw=1, label="the 80% bar")
-        ax[3].set_xlim(-0.02, 1.0)
-        ax[3].set_yscale("log")
-        ax[3].set_ylim(0.5, None)
-        ax[3].set_xlabel("learners behind the ball from both poses")
-        ax[3].set_ylabel("configurations")
-        ax[3].set_title("(d) every sampled paper-mode configuration")
-        ax[3].legend(fontsize=8)
+        search_panel(ax[3], samples, confirmed)
     fig.tight_layout()
-    plots._save(fig, out / "why_paper.png")
+    fqjax.save_figure(fig, path)
+    plt.close(fig)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    summary, data = train_runs(args)
+    out = Path(args.out)
+    report = {"runs": summary}
+    samples, confirmed = search_samples(args.search)
+    if samples.size:
+        report["search"] = {"files": args.search, "samples": int(samples.size),
+                            "samples_at_least_0.8": int((samples >= 0.8).sum()),
+                            "best_sample": float(samples.max()),
+                            "best_confirmed": float(confirmed.max())}
+        print(json.dumps(report["search"]), flush=True)
+    fqjax.write_json(out / "why_paper.json", report)
+    figure(out / "why_paper.png", data, samples, confirmed)
     print(f"wrote {out / 'why_paper.json'} and {out / 'why_paper.png'}")
 
 

@@ -3,7 +3,7 @@
 independent oracle, an env's own recommendations first, the other modes unchanged,
 and, at small scale, a user env learning at its derived defaults.
 
-The rules' own values are read from ``fqjax.defaults.default_config`` (the budget
+The rules' own values are read from ``fqjax.defaults.derived_config`` (the budget
 rule's grid, what ``fqjax.default_config`` gives with ``pilot=False``), so that no
 resolution pilot trains for them; only the last test, a user env learning at the
 public defaults, runs one. The pilot and the grids it keeps:
@@ -59,7 +59,7 @@ def test_gymnax_tasks_get_the_rules_values(task, sets, q_bound):
     discounted, the even rule applied to d > 2."""
     require("gymnax")
     env = fqjax.make_env(task)
-    config = defaults.default_config(env, selection="optimistic")
+    config = defaults.derived_config(env, selection="optimistic")
     assert tuple(len(c) for c in config.centers) == sets
     got = _numbers(fqjax.default_params(config, env))
     assert got["gamma"] == pytest.approx(0.96) and got["epsilon"] == 0.0
@@ -79,7 +79,7 @@ def test_the_grid_follows_the_trial_budget(blocks, trials, sets):
     within [2, 6]: N = 300 -> 6.3 -> 6, 30 -> 2, 90 -> 3.5 -> 4, 1000 -> 11.5 -> 6."""
     require("gymnax")
     env = fqjax.make_env("MountainCar-v0")
-    config = defaults.default_config(env, selection="optimistic", blocks=blocks,
+    config = defaults.derived_config(env, selection="optimistic", blocks=blocks,
                                   trials_per_block=trials)
     assert tuple(len(c) for c in config.centers) == sets
 
@@ -99,7 +99,7 @@ def test_a_user_env_without_a_reward_range_uses_the_probes():
     bound it. Its 40-step trials give a 10-step horizon (gamma 0.9)."""
     env = Reach()
     assert getattr(env, "reward_range", None) is None
-    config = defaults.default_config(env, selection="optimistic")
+    config = defaults.derived_config(env, selection="optimistic")
     assert tuple(len(c) for c in config.centers) == (6,)
     got = _numbers(fqjax.default_params(config, env))
     assert got["gamma"] == pytest.approx(0.9)
@@ -120,7 +120,7 @@ def test_a_declared_reward_range_bounds_the_optimism_and_sets_the_guard():
         reward_range = (-30.0, 0.01)
 
     env = Declares()
-    got = _numbers(fqjax.default_params(defaults.default_config(env, selection="optimistic"), env))
+    got = _numbers(fqjax.default_params(defaults.derived_config(env, selection="optimistic"), env))
     reach = (1 - 0.9 ** 40) / (1 - 0.9)
     assert got["q_init"] == pytest.approx(float(f"{0.01 * reach:.3g}"))
     assert got["q_max"] == pytest.approx(float(f"{2 * 30 * reach:.3g}"))
@@ -147,18 +147,18 @@ def test_the_best_fcs_is_retested_where_trials_start_at_random():
     Catches: the re-test pick applied to chase-ball (its 95.8% ran with the payoff
     pick), or lost for random starts."""
     env = Reach()
-    assert defaults.default_config(env, selection="optimistic").best == "retest"
-    assert defaults.default_config(env, selection="optimistic", best="payoff").best == "payoff"
-    assert defaults.default_config(env, selection="egreedy").best == "payoff"
-    assert defaults.default_config("chase_ball", selection="optimistic").best == "payoff"
-    assert defaults.default_config("chase_ball", selection="optimistic",
+    assert defaults.derived_config(env, selection="optimistic").best == "retest"
+    assert defaults.derived_config(env, selection="optimistic", best="payoff").best == "payoff"
+    assert defaults.derived_config(env, selection="egreedy").best == "payoff"
+    assert defaults.derived_config("chase_ball", selection="optimistic").best == "payoff"
+    assert defaults.derived_config("chase_ball", selection="optimistic",
                                 start="random").best == "retest"
 
 
 @pytest.mark.parametrize("selection", ["paper", "xcs", "egreedy"])
 def test_the_other_modes_keep_three_sets_and_params_defaults(selection):
     env = Reach()
-    config = defaults.default_config(env, selection=selection)
+    config = defaults.derived_config(env, selection=selection)
     assert tuple(len(c) for c in config.centers) == (3,)
     assert _numbers(fqjax.default_params(config, env)) == _numbers(fqjax.Params())
 
@@ -166,18 +166,18 @@ def test_the_other_modes_keep_three_sets_and_params_defaults(selection):
 def test_explicit_choices_win():
     """sets_per_input, centers, an env's recommended_params, and Params set afterwards."""
     env = Reach()
-    assert len(defaults.default_config(env, 4, selection="optimistic").centers[0]) == 4
+    assert len(defaults.derived_config(env, 4, selection="optimistic").centers[0]) == 4
     with pytest.raises(ValueError, match="not both"):
-        defaults.default_config(env, 4, centers=((0.0, 1.0),))
+        defaults.derived_config(env, 4, centers=((0.0, 1.0),))
 
     class Recommends(Reach):
         recommended_params = {"optimistic": {"alpha": 0.5}, "egreedy": {"epsilon": 0.3}}
 
     mine = Recommends()
-    opt = _numbers(fqjax.default_params(defaults.default_config(mine, selection="optimistic"), mine))
-    base = _numbers(fqjax.default_params(defaults.default_config(env, selection="optimistic"), env))
+    opt = _numbers(fqjax.default_params(defaults.derived_config(mine, selection="optimistic"), mine))
+    base = _numbers(fqjax.default_params(defaults.derived_config(env, selection="optimistic"), env))
     assert opt == {**base, "alpha": 0.5}
-    eg = fqjax.default_params(defaults.default_config(mine, selection="egreedy"), mine)
+    eg = fqjax.default_params(defaults.derived_config(mine, selection="egreedy"), mine)
     assert float(eg.epsilon) == pytest.approx(0.3)
 
 
@@ -206,7 +206,7 @@ def test_an_unbounded_input_spans_the_middle_half_where_random_play_fails_fast()
     med, T = _median_episode(env)
     assert med < T / 4 and derived.fails_fast(env)
     obs = probe_observations(env)
-    config = defaults.default_config(env, selection="optimistic")
+    config = defaults.derived_config(env, selection="optimistic")
     for i in (1, 3):                                 # cart and pole velocity
         lo, hi = np.quantile(obs[:, i], (0.25, 0.75))
         want = np.float32([lo, (lo + hi) / 2, hi])
@@ -214,7 +214,7 @@ def test_an_unbounded_input_spans_the_middle_half_where_random_play_fails_fast()
     bounds = env.obs_bounds(env.params)
     for i in (0, 2):
         assert config.centers[i] == pytest.approx((bounds[i][0], 0.0, bounds[i][1]))
-    wide = defaults.default_config(env, selection="egreedy").centers
+    wide = defaults.derived_config(env, selection="egreedy").centers
     assert wide[1][0] == pytest.approx(np.quantile(obs[:, 1], 0.025), abs=1e-6)
     assert wide[1][0] < config.centers[1][0]
 
@@ -237,7 +237,7 @@ def _wide_and_middle(env):
     """The optimistic centres of ``env``'s one input, and those of the probe's
     2.5-97.5% and 25-75% quantiles (6 sets, float32 as Config keeps them)."""
     obs = probe_observations(env)[:, 0]
-    got = np.asarray(defaults.default_config(env, selection="optimistic").centers[0])
+    got = np.asarray(defaults.derived_config(env, selection="optimistic").centers[0])
     spread = [np.float32(np.linspace(*np.quantile(obs, q), 6)) for q in ((0.025, 0.975), (0.25, 0.75))]
     return got, spread
 

@@ -6,9 +6,6 @@ The gymnax tasks keep their budget grids through it (MountainCar-v0 6x6, CartPol
 3^4): ``tests/test_learning.py`` checks the grid each learns at.
 """
 import functools
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,18 +14,13 @@ import fqjax
 from _optional import require
 from fqjax.studies import resolution
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @functools.cache
 def _study_envs():
-    """sweeps/defaults_study.py (its user envs: a double integrator's stop, a swing-up)."""
-    spec = importlib.util.spec_from_file_location("defaults_study",
-                                                  ROOT / "sweeps" / "defaults_study.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("defaults_study", mod)      # (its dataclasses look it up)
-    spec.loader.exec_module(mod)
-    return mod
+    """The defaults study's user envs (tests/_study_envs.py: a double integrator's stop,
+    a swing-up)."""
+    import _study_envs as envs
+    return envs
 
 
 @pytest.fixture

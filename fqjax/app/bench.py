@@ -13,7 +13,6 @@ the first block of fresh learners and the last of trained ones); timings are wal
 from __future__ import annotations
 
 import os
-import platform
 import statistics
 import time
 
@@ -23,15 +22,15 @@ import numpy as np
 
 # The budget rule's grid, not fqjax.default_config's resolution pilot: a benchmark times
 # the trainer on a fixed program, not a choice of grid (docs/defaults_study, the pilot).
-from fqjax.defaults import default_config, default_params
+from fqjax.defaults import default_params, derived_config
 from fqjax.env.registry import make_env
 from fqjax.files import write_json
 from fqjax.population.chunks import prepare
+from fqjax.population.devices import machine_facts
 from fqjax.population.layout import CHUNK_PER_DEVICE
 from fqjax.population.params import broadcast_params
 from fqjax.population.train import train
 from fqjax.testing import reference
-from fqjax.xla_options import small_loops_active
 
 
 def _median_time(fn, repeats):
@@ -187,26 +186,11 @@ def env_row(n, env, params, repeats):
     return {"learners": n, "env_steps_per_s": n * env.max_steps / sec}
 
 
-def machine_facts():
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    import jaxlib
-    return {"cpu": cpu, "cores": os.cpu_count(), "jax": jax.__version__,
-            "jaxlib": jaxlib.__version__, "devices": len(jax.local_devices()),
-            "device_kind": jax.local_devices()[0].device_kind,
-            "platform": jax.default_backend(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
-            "small_loop_kernels": small_loops_active()}
-
-
 def protocol_row(n, config=None, params=None, env=None):
     """``fqjax.train`` end to end: the full paper protocol for ``n`` learners of ``env``
     (default chase-ball; compiled programs warmed up first, so this is run time)."""
     env = make_env("chase_ball") if env is None else env
-    config = default_config(env) if config is None else config
+    config = derived_config(env) if config is None else config
     train(1, config.replace(blocks=1), params, n, env)  # compile (shared with the full run)
     t0 = time.perf_counter()
     r = train(0, config, params, n, env)
@@ -255,14 +239,14 @@ def train_row(n, config, params, repeats):
 
 
 def env_rows(names, n, repeats, log=print, selection="optimistic", last_block_learners=0):
-    """One block at ``n`` learners of each named env (its ``default_config`` for
-    ``selection``, its default params), in lockstep and on lanes: learner-steps/s,
-    the live fraction and memory. ``last_block_learners``: also the protocol's last
+    """One block at ``n`` learners of each named env (its
+    :func:`~fqjax.defaults.derived_config` for ``selection``, its default params), in
+    lockstep and on lanes: learner-steps/s, the live fraction and memory. ``last_block_learners``: also the protocol's last
     block, for that many learners trained through the blocks before it (lanes)."""
     rows = []
     for name in names:
         env = make_env(name)
-        config = default_config(env, selection=selection)
+        config = derived_config(env, selection=selection)
         params = default_params(config, env)
         starts = [(n, None)]
         if last_block_learners:
@@ -341,7 +325,7 @@ def run_bench(sizes, repeats=5, trial_counts=(5, 10, 20), out=None, log=print,
               last_block_learners=1024):
     """Every row of ``fqjax bench`` (chase-ball, then ``envs``); writes JSON to ``out``."""
     env = make_env("chase_ball")
-    config = default_config(env)
+    config = derived_config(env)
     params = default_params(config, env)
     facts = machine_facts()
     log(f"fqjax bench on {facts['cpu']} ({facts['cores']} cores), {facts['devices']} "

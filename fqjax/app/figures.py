@@ -62,22 +62,6 @@ def trajectories(path, rollouts, env_params, labels, title: str = ""):
     plt.close(fig)
 
 
-def block_curves(path, curves, title: str = "", ylabel: str = "normalised payoff"):
-    """Per-block curves with 95% bands: ``curves`` maps a label to (mean, low, high)."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for label, (mean, lo, hi) in curves.items():
-        b = np.arange(1, len(mean) + 1)
-        dashed = "off" in label
-        line, = ax.plot(b, mean, "--" if dashed else "-", lw=1.5, label=label)
-        ax.fill_between(b, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
-    ax.set(xlabel="block (10 trials)", ylabel=ylabel, ylim=(0, 1), title=title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
-    save(fig, path)
-    plt.close(fig)
-
-
 def membership_functions(path, fcs, title: str = "fuzzy partitions"):
     """Each input's membership functions (a :class:`fqjax.deploy.FCS`)."""
     from fqjax.portable import deploy

@@ -15,7 +15,6 @@ FCS bit for bit.
 """
 from __future__ import annotations
 
-import csv
 import html
 import json
 import math
@@ -24,13 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+# The CSV reader the studies share (tests/test_report.py imports it by this name).
+from fqjax.studies.tables import read_rows as _read_csv
+
 #: Test runs shown (animated) per FCS.
 MAX_RUNS = 3
-
-
-def _read_csv(path):
-    with open(path) as f:
-        return list(csv.DictReader(f))
 
 
 def _num(x):

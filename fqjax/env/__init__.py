@@ -5,11 +5,12 @@ Modules: :mod:`~fqjax.env.protocol` (``Environment``, ``check_env``,
 ``check_fits``), :mod:`~fqjax.env.calls` (an env's functions on learner-last
 batches), :mod:`~fqjax.env.registry` (``make_env``, ``register_env``, ``resolve``,
 ``spec``), :mod:`~fqjax.env.partitions` (fuzzy partitions from an env's ranges),
-:mod:`~fqjax.env.derived` (the ``optimistic`` mode's settings from an env's facts).
-This layer (with :mod:`fqjax.config`, :mod:`fqjax.keys` and :mod:`fqjax.defaults`,
-the spec layer) imports only the layers below it (:mod:`fqjax.core` and the base
-modules) and the env package ``fqjax_envs`` on demand; never the learner, the
-trainer or the apps.
+:mod:`~fqjax.env.derived` (the ``optimistic`` mode's settings from an env's facts),
+:mod:`~fqjax.env.validate` (``validate_params``: a Params checked against an env).
+This layer (the middle of the spec: above :mod:`fqjax.config` and :mod:`fqjax.keys`,
+below :mod:`fqjax.defaults`) imports only the layers below it (the config layer,
+:mod:`fqjax.portable`, :mod:`fqjax.core` and the base modules) and the env package
+``fqjax_envs`` on demand; never the defaults, the learner, the trainer or the apps.
 
 ``fqjax.env.Environment``, ``fqjax.env.make_env`` etc. are re-exported lazily
 (nothing is imported with the package itself, so its modules can import each

@@ -79,15 +79,17 @@ def derived_sets(env, trials: int) -> tuple[int, ...]:
     boundary at the middle of each range, where a 1-D or 2-D task's vote must be
     able to switch). The grid never exceeds ``MAX_RULES`` rules.
 
-    The weakest rule here (docs/defaults_study/README.md, "Resolution"): the 6 sets it
-    gives a 2-input, 3-command task over 300 trials are what MountainCar-v0 needs (91-93%
-    against 35-39% at 4), while two users' envs written for the study want 4 (a
-    double integrator's stop: 95-97% against 45-48%; a pendulum swing-up: 92-94%
-    against 7-8%), and no fact of the env or the probe found so far tells them
-    apart. So this is the budget's proposal: ``fqjax.default_config`` trains a small
-    population at it and at :func:`coarser_sets` and keeps the better
-    (:mod:`fqjax.studies.resolution`); ``fqjax.defaults.default_config`` (and
-    ``fqjax.default_config(..., pilot=False)``) stop at this rule."""
+    The weakest rule here (docs/defaults_study/README.md, "Resolution", and its
+    ``resolution/runs.jsonl``: the share of learners passing all 10 test starts, 256
+    learners, development seeds 0 and 1): the 6 sets it gives a 2-input, 3-command
+    task over 300 trials are what MountainCar-v0 needs (91-93% against 35-39% at 4),
+    while two users' envs written for the study want 4 (a double integrator's stop:
+    95-97% against 45-48%; a pendulum swing-up: 92-94% against 7-8%), and no fact of
+    the env or the probe found so far tells them apart. So this is the budget's
+    proposal: ``fqjax.default_config`` trains a small population at it and at
+    :func:`coarser_sets` and keeps the better (:mod:`fqjax.studies.resolution`);
+    ``fqjax.defaults.derived_config`` (what ``fqjax.default_config(..., pilot=False)``
+    gives) stops at this rule."""
     d, k = len(env.obs_names), len(env.command_names)
     m = (PAIRS_PER_TRIAL * trials / k) ** (1.0 / d)
     n = 2 * max(1, round(m / 2)) if d <= EVEN_SETS_MAX_INPUTS else round(m)
@@ -110,7 +112,8 @@ def coarser_sets(sets: tuple[int, ...]) -> tuple[int, ...] | None:
 def derived_quantiles(env, params=None) -> tuple[float, float]:
     """The probe quantiles that bound an unbounded input (one the env declares no
     finite range for) of ``env`` (numbers ``params``, default ``env.params``; it runs
-    the probe, so ``default_config`` asks only where an input is unbounded):
+    the probe, so :func:`fqjax.defaults.derived_config` asks only where an input is
+    unbounded):
     ``FAILING_QUANTILES`` (25-75%) where random play fails fast (the probe's median
     episode ends at a terminal in fewer than ``T / 4`` steps), else the partitions' own
     ``PROBE_QUANTILES`` (2.5-97.5%).

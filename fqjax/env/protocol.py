@@ -60,7 +60,7 @@ class Environment(Protocol):
         ``optimistic`` mode's derived q_init and q guard read it, else the reward
         range random commands show; the gymnax adapter declares it).
       default_centers: recommended partitions, one tuple of centres per input
-        (optional: ``default_config`` uses them; chase-ball's).
+        (optional: ``fqjax.default_config`` uses them; chase-ball's).
       recommended_params: ``{selection: {Params field: value}}`` the env
         recommends (optional: ``default_params`` puts them over the derived
         numbers; chase-ball's ``optimistic`` numbers).

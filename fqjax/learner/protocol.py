@@ -26,7 +26,7 @@ import numpy as np
 
 from fqjax import keys
 from fqjax.config import Config, Params
-from fqjax.defaults import default_config
+from fqjax.defaults import derived_config
 from fqjax.env.protocol import check_fits
 from fqjax.env.registry import resolve
 from fqjax.learner import schedules
@@ -66,12 +66,12 @@ def protocol_trial(learner_key, t, state: LearnerState, params, config: Config, 
 
 
 def greedy_test(learner_key, fcs_set, params, config: Config, env, runs: int,
-                first_run: int = 0, retest: bool = False):
+                first_run: int = 0, retest: bool = False, steps: bool = False):
     """Greedy payoff and success ``[F, runs]`` of F FCSs ``fcs_set`` i32[F, rules] of
     one learner. Run i (from ``first_run``) starts from the env's test start
     ``i % num_test_starts`` with key ``keys.test_key(learner_key, i)`` (the final
     test) or ``keys.retest_key(learner_key, i)`` (``best="retest"``'s selection); the
-    same runs for each FCS."""
+    same runs for each FCS. ``steps``: also each run's env steps ``i32[F, runs]``."""
     run_key = keys.retest_key if retest else keys.test_key
     index = first_run + jnp.arange(runs)
     run_keys = jax.vmap(lambda i: run_key(learner_key, i))(index)
@@ -79,7 +79,8 @@ def greedy_test(learner_key, fcs_set, params, config: Config, env, runs: int,
     def per_fcs(w):
         r = jax.vmap(lambda k, i: test_run(k, w, i % env.num_test_starts, params, config,
                                            env))(run_keys, index)
-        return r.payoff, jnp.asarray(r.success, bool)
+        out = (r.payoff, jnp.asarray(r.success, bool))
+        return out + (r.steps,) if steps else out
     return jax.vmap(per_fcs)(fcs_set)
 
 
@@ -93,7 +94,8 @@ def best_trial(score):
 
 def make_train(config: Config | None = None, env=None):
     """The pure ``train_fn(key, params) -> TrainOutput`` of one learner for ``config``
-    (default ``fqjax.default_config(env)``) on ``env`` (default chase-ball).
+    (default :func:`fqjax.defaults.derived_config` of ``env``, which is also
+    ``fqjax.default_config(env)``) on ``env`` (default chase-ball).
 
     ``params``: a :class:`fqjax.Params` of scalars (``vmap`` it for a batch);
     ``params.env = None`` means the env's own numbers. Checks the env and config
@@ -103,7 +105,7 @@ def make_train(config: Config | None = None, env=None):
     differently: docs/speed.md).
     """
     env = resolve(env)
-    config = default_config(env) if config is None else config
+    config = derived_config(env) if config is None else config
     if not isinstance(config, Config):
         raise TypeError(f"config must be fqjax.Config, got {type(config).__name__}")
     check_fits(env, config)

@@ -18,7 +18,7 @@ from fqjax.config import Config, Params
 from fqjax.core import rng
 from fqjax.core.fcs import one_hot
 from fqjax.core.fuzzy import firing_strengths
-from fqjax.defaults import default_config, default_params
+from fqjax.defaults import default_params, derived_config
 from fqjax.env.registry import resolve
 from fqjax.learner.randoms import normals, step_noise
 from fqjax.learner.trial import act
@@ -89,12 +89,12 @@ def rollout_fcs(env, fcs, start=None, *, key=None, params: Params | None = None,
     """Greedy test of one FCS ``fcs`` (winners i32[rules]) of ``env`` from ``start`` (a
     start state, e.g. a chase-ball pose ``(x cm, y cm, rad)``; None: the env's test
     start ``index``), noise on, with ``params`` and ``config`` defaulting to the env's
-    (:func:`fqjax.default_params`, :func:`fqjax.default_config`) and ``key`` to
+    (:func:`fqjax.default_params`, :func:`fqjax.defaults.derived_config`) and ``key`` to
     ``PRNGKey(0)``."""
     env = resolve(env)
     if fcs is None:
         raise ValueError("rollout(env, fcs, ...): give the FCS (winners i32[rules])")
-    config = default_config(env) if config is None else config
+    config = derived_config(env) if config is None else config
     if params is None:
         params = default_params(config, env)
     elif params.env is None:

@@ -13,6 +13,7 @@ Only the CPU backend is affected; on a GPU the trainer uses the GPUs.
 from __future__ import annotations
 
 import os
+import platform
 import warnings
 
 #: What ``configure`` did: "set", "user" (the user chose), "late" (JAX had
@@ -74,3 +75,25 @@ def warn_if_one_device(devices) -> None:
         "already started when fqjax was imported. Import fqjax before running any JAX "
         "code, or put this line right after `import jax`: "
         f"jax.config.update('jax_num_cpu_devices', {cores()})", stacklevel=3)
+
+
+def machine_facts() -> dict:
+    """What a timing depends on, for a study's or a benchmark's record: the CPU's model
+    name (``/proc/cpuinfo``, else ``platform.processor()``), the cores, jax and jaxlib
+    versions, JAX's devices and backend, ``XLA_FLAGS`` and whether loops compile into
+    one kernel (:func:`fqjax.xla_options.small_loops_active`). Starts JAX's backend."""
+    import jax
+    import jaxlib
+
+    from fqjax.xla_options import small_loops_active
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "jax": jax.__version__,
+            "jaxlib": jaxlib.__version__, "devices": len(jax.local_devices()),
+            "device_kind": jax.local_devices()[0].device_kind,
+            "platform": jax.default_backend(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "small_loop_kernels": small_loops_active()}

@@ -1,5 +1,6 @@
 """``fqjax.evaluate``: the greedy test of a population's FCSs, chunked and sharded like
-training; and its program compiled ahead in a background thread."""
+training; its program compiled ahead in a background thread; and ``fqjax.retest``, the
+pick of ``best="retest"`` (shared with the trainer)."""
 from __future__ import annotations
 
 import threading
@@ -11,6 +12,7 @@ from jax.sharding import NamedSharding, PartitionSpec
 
 from fqjax import keys
 from fqjax.env.registry import resolve
+from fqjax.learner.protocol import best_trial
 from fqjax.population.layout import (
     CHUNK_PER_DEVICE,
     chunks,
@@ -26,25 +28,62 @@ from fqjax.results.result import Result
 
 
 def evaluate_fcs(root, ids, winners, params_b, config, env, devices, chunk_size,
-                 retest=False, runs=None, first_run=0):
+                 retest=False, runs=None, first_run=0, steps=False):
     """Greedy (payoff, success) ``[N, F, runs]`` of ``winners`` i32[N, F, rules], in
-    chunks of ``chunk_size`` learners, each padded and split across the devices."""
+    chunks of ``chunk_size`` learners, each padded and split across the devices;
+    ``steps``: (payoff, success, env steps of each run)."""
     devices = tuple(devices)
     runs = env.num_test_starts if runs is None else runs
-    program = test_program(config.structure(), env, devices, retest, runs, first_run)
+    program = test_program(config.structure(), env, devices, retest, runs, first_run, steps)
     on = mesh(devices)
     bounds, per = chunks(len(ids), chunk_size)
-    pays, sucs = [], []
+    parts = []
     for lo, hi in bounds:
         pad = padding(hi - lo, devices, per)
         run_ids = pad_ids(ids[lo:hi], pad, int(ids.max()) + 1)
         k = shard_first(keys.learner_keys(root, jnp.asarray(run_ids)), on)
         w = shard_first(pad_rows(np.asarray(winners[lo:hi], np.int32), pad), on)
         p = shard_first(pad_rows(jax.tree.map(lambda x: x[lo:hi], params_b), pad), on)
-        pay, suc = jax.device_get(program(k, w, p))
-        pays.append(pay[:hi - lo])
-        sucs.append(suc[:hi - lo])
-    return np.concatenate(pays), np.concatenate(sucs)
+        parts.append([x[:hi - lo] for x in jax.device_get(program(k, w, p))])
+    return tuple(np.concatenate(column) for column in zip(*parts))
+
+
+def pick_by_retest(root, ids, winners, params_b, config, env, devices, chunk_size):
+    """``best="retest"``'s pick among each learner's FCSs ``winners`` i32[N, F, rules]:
+    every FCS re-tested greedily on the learner's re-test runs (``keys.retest_key``,
+    ``env.num_test_starts`` of them, from the test starts), the best mean payoff, ties
+    to the latest. Returns (FCS i32[N, rules], its score f32[N], the re-test's env
+    steps over all F FCSs i64[N])."""
+    pay, _, steps = evaluate_fcs(root, ids, winners, params_b, config, env, devices,
+                                 chunk_size, retest=True, steps=True)
+    score = pay.mean(-1)
+    j = best_trial(score)
+    rows = np.arange(len(ids))
+    return (np.asarray(winners)[rows, j], score[rows, j],
+            steps.astype(np.int64).sum(axis=(1, 2)))
+
+
+def retest(result: Result, winners, *, devices=None, chunk_size=None):
+    """The pick ``best="retest"`` makes, run on FCSs of a trained population: each of
+    learner n's F FCSs ``winners[n]`` (i32[N, F, rules], e.g. the last block's from
+    ``fqjax.train``'s callback) re-tested greedily from the env's test starts on the
+    learner's own re-test runs (``fqjax.keys.retest_key``: the runs ``fqjax.train``
+    runs, never the final test's), and the FCS with the best mean payoff kept (ties to
+    the latest). A run trained with ``best="payoff"`` and re-tested here picks what
+    the same run with ``best="retest"`` picks.
+
+    Returns (best FCS i32[N, rules], its mean re-test payoff f32[N], the env steps the
+    re-test took i64[N], all F FCSs' runs). Chunked and sharded as :func:`evaluate`.
+    """
+    winners = np.asarray(winners)
+    n, rules = result.num_learners, result.config.num_rules
+    if winners.ndim != 3 or winners.shape[0] != n or winners.shape[2] != rules:
+        raise ValueError(f"winners must have shape ({n}, F, {rules}), got {winners.shape}")
+    devices = list(jax.local_devices() if devices is None else devices)
+    chunk_size = check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
+    env = resolve(result.env)
+    return pick_by_retest(jnp.asarray(result.key), np.asarray(result.learner_ids), winners,
+                          result.params, result.config, env, devices, chunk_size)
 
 
 def warm_evaluate(result_like, *, devices=None, chunk_size=None, runs=None):

@@ -8,8 +8,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fqjax.config import Params, env_defaults, env_leaves, validate_params
+from fqjax.config import Params, env_defaults, env_leaves
 from fqjax.env.registry import resolve
+from fqjax.env.validate import validate_params
 
 
 def broadcast_params(params: Params, num_learners: int, env=None) -> Params:

@@ -17,13 +17,13 @@ import numpy as np
 
 from fqjax import keys
 from fqjax.config import Config, Params
-from fqjax.defaults import default_config, default_params
+from fqjax.defaults import default_params, derived_config
 from fqjax.env.protocol import check_fits
 from fqjax.env.registry import resolve, spec
 from fqjax.learner.protocol import best_trial
 from fqjax.population import devices as device_setup
 from fqjax.population.chunks import prepare
-from fqjax.population.evaluate import evaluate_fcs
+from fqjax.population.evaluate import pick_by_retest
 from fqjax.population.layout import CHUNK_PER_DEVICE, chunks
 from fqjax.population.params import broadcast_params, check_count, check_learner_ids
 from fqjax.population.programs import BlockOutput
@@ -41,8 +41,10 @@ def train(key, config: Config | None = None, params: Params | None = None,
 
     Args:
       key: int seed or PRNG key, raw or typed (the root of every learner's key).
-      config: static structure and protocol (default ``fqjax.default_config(env)``;
-        for chase-ball that is ``Config()``).
+      config: static structure and protocol (default
+        :func:`fqjax.defaults.derived_config` of ``env``, which is also
+        ``fqjax.default_config(env)``: no pilot at the default selection; for
+        chase-ball that is ``Config()``).
       params: numeric hyperparameters; each leaf a scalar (shared) or with shape
         ``(num_learners,)`` (default ``default_params(config, env)``). Environment
         numbers come from ``params.env`` (None: the env's own, ``env.params``).
@@ -158,7 +160,7 @@ def _arguments(key, config, params, num_learners, env, learner_ids, init):
         config = init.config if config is None else config   # blocks: how many more
     env = resolve(env)
     if config is None:
-        config = default_config(env)
+        config = derived_config(env)
     if not isinstance(config, Config):
         raise TypeError(f"config must be fqjax.Config, got {type(config).__name__}")
     done = 0
@@ -203,14 +205,12 @@ def _best_of_last_block(last: BlockOutput, root, ids, params_host, config: Confi
     """Each learner's best FCS of the last block and its score: the trial payoff, or
     (``best="retest"``) the mean payoff of a greedy re-test on its own runs."""
     if config.best == "retest":
-        pay, _ = evaluate_fcs(root, ids, last.winners, params_host, config, env, devices,
-                              chunk_size, retest=True)
-        score = pay.mean(-1)
-    else:
-        score = last.payoff
-    best_j = best_trial(score)
+        fcs, score, _ = pick_by_retest(root, ids, last.winners, params_host, config, env,
+                                       devices, chunk_size)
+        return fcs, score
+    best_j = best_trial(last.payoff)
     rows = np.arange(len(ids))
-    return last.winners[rows, best_j], score[rows, best_j]
+    return last.winners[rows, best_j], last.payoff[rows, best_j]
 
 
 def _continuation(init: Result, key, config: Config, num_learners, learner_ids, params, env):

@@ -25,7 +25,7 @@ def rollout(env, fcs=None, start=None, *, key=None, params=None, config=None,
     ``rollout(env, fcs, start)``: FCS ``fcs`` (winners i32[rules]) of ``env`` from
     ``start`` (a start state, e.g. a chase-ball pose ``(x cm, y cm, rad)``; None: the
     env's test start ``index``), with ``params`` and ``config`` defaulting to the
-    env's (:func:`fqjax.default_params`, :func:`fqjax.default_config`) and ``key`` to
+    env's (:func:`fqjax.default_params`, :func:`fqjax.defaults.derived_config`) and ``key`` to
     ``PRNGKey(0)``.
     """
     if isinstance(env, Result):

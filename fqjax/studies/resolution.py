@@ -3,11 +3,14 @@
 
 The budget rule (:func:`fqjax.env.derived.derived_sets`) sizes the grid from the
 inputs, the commands and the trial budget alone. It gives every 2-input, 3-command task
-6 sets per input over the paper's 300 trials, which MountainCar-v0 needs (92-95% of
-learners pass all 10 test starts, against 39-41% at 4), while a double integrator's stop
-and a pendulum swing-up want 4 (94-95% and 83-91% at 4, against 47-48% and 13-14% at 6),
-and no fact of the env or of random play found so far tells them apart
-(docs/defaults_study/README.md, "Resolution"). So the choice is measured on the env
+6 sets per input over the paper's 300 trials, which MountainCar-v0 needs (91-93% of
+learners pass all 10 test starts, against 35-39% at 4), while a double integrator's stop
+and a pendulum swing-up want 4 (95-97% and 92-94% at 4, against 45-48% and 7-8% at 6;
+256 learners, development seeds 0 and 1), and no fact of the env or of random play found
+so far tells them apart (docs/defaults_study/README.md, "Resolution", and its
+``resolution/runs.jsonl``; the same figures as :func:`~fqjax.env.derived.derived_sets`).
+A 64-learner run ranks the two grids the same way on every one of these tasks
+(the doc's "Resolution, measured: the pilot"). So the choice is measured on the env
 itself: :func:`resolution_pilot` trains a small population (``PILOT_LEARNERS``, the
 full protocol, a fixed seed) at the derived grid and at the next coarser one
 (:func:`fqjax.env.derived.coarser_sets`), tests each learner's best FCS from every test
@@ -67,7 +70,7 @@ def _candidates(env, sets_per_input, overrides):
     """(the config the budget rule gives, the grids a pilot would try, or None where
     it does not apply: a mode other than ``optimistic``, sets or centres given,
     partitions of the env's own (``env.default_centers``), or no coarser grid)."""
-    config = defaults.default_config(env, sets_per_input, **overrides)   # validates
+    config = defaults.derived_config(env, sets_per_input, **overrides)   # validates
     if (config.selection != "optimistic" or sets_per_input is not None
             or "centers" in overrides or getattr(env, "default_centers", None) is not None):
         return config, None
@@ -100,7 +103,7 @@ def resolution_pilot(env, **overrides) -> Pilot | None:
 def _pilot(env, overrides, candidates) -> Pilot:
     """The memoized pilot of the candidate grids' Configs (built once: the key and the
     training share them)."""
-    configs = tuple(defaults.default_config(env, sets, **overrides) for sets in candidates)
+    configs = tuple(defaults.derived_config(env, sets, **overrides) for sets in candidates)
     key = _memo_key(env, configs)
     if key not in _MEMO:
         _MEMO[key] = _run_pilot(env, configs)
@@ -141,7 +144,7 @@ def _memo_key(env, configs):
 
 def default_config(env=None, sets_per_input=None, *, pilot: bool = True,
                    **overrides) -> Config:
-    """A :class:`Config` for ``env``: :func:`fqjax.defaults.default_config`'s (the
+    """A :class:`Config` for ``env``: :func:`fqjax.defaults.derived_config`'s (the
     partitions from the env's ranges, one action per command, the env's start
     schedule, the derived settings of ``selection="optimistic"``; see there), with the
     grid of the ``optimistic`` mode measured where the budget rule has a coarser
@@ -156,4 +159,4 @@ def default_config(env=None, sets_per_input=None, *, pilot: bool = True,
     if not pilot or candidates is None:
         return config
     kept = _pilot(env, overrides, candidates).sets
-    return config if kept == candidates[0] else defaults.default_config(env, kept, **overrides)
+    return config if kept == candidates[0] else defaults.derived_config(env, kept, **overrides)

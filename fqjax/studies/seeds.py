@@ -47,12 +47,12 @@ def _base_value(key, set_kw, env="chase_ball"):
     """The base configuration's value of ``key`` (``set_kw``'s, or the default)."""
     if key in set_kw:
         return set_kw[key]
-    from fqjax.defaults import default_config      # the budget grid: no value read here
+    from fqjax.defaults import derived_config      # the budget grid: no value read here
     from fqjax.env.registry import make_env         # follows the resolution pilot's
     env_obj = make_env(env)
     fields = {f.name for f in dataclasses.fields(Config)}
     try:
-        config = default_config(env_obj, **{k: v for k, v in set_kw.items() if k in fields})
+        config = derived_config(env_obj, **{k: v for k, v in set_kw.items() if k in fields})
     except (TypeError, ValueError) as err:
         raise SweepError(f"--set: {err}") from None
     if key in fields:

@@ -47,11 +47,12 @@ from pathlib import Path
 import numpy as np
 
 from fqjax import files
-from fqjax.config import MODES, Config, Params, validate_params
+from fqjax.config import MODES, Config, Params
 from fqjax.defaults import default_params
 from fqjax.studies.resolution import default_config
 from fqjax.env.registry import make_env
 from fqjax.env.registry import spec as env_spec
+from fqjax.env.validate import validate_params
 from fqjax.population.evaluate import evaluate
 from fqjax.population.layout import CHUNK_PER_DEVICE
 from fqjax.population.train import train

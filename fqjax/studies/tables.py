@@ -21,6 +21,7 @@ resumed sweep gives byte-identical tables.
 """
 from __future__ import annotations
 
+import csv
 import hashlib
 import time
 from pathlib import Path
@@ -194,6 +195,13 @@ def _parquet(out, cols, points):
             with pq.ParquetWriter(tmp, reader.schema) as writer:
                 for batch in reader:
                     writer.write_batch(batch)
+
+
+def read_rows(path) -> list:
+    """The rows of a CSV table with a header line, as dicts of strings
+    (``csv.DictReader``): ``summary.csv``, ``trials.csv``, ``blocks.csv`` and the like."""
+    with open(path) as f:
+        return list(csv.DictReader(f))
 
 
 def read_results(out, table: str = "results"):
