@@ -12,7 +12,7 @@ def _blocks():
 
 
 def test_readme_is_for_users():
-    assert len(README.read_text().splitlines()) <= 210
+    assert len(README.read_text().splitlines()) <= 150
     assert "SPEC" not in README.read_text()
 
 
