@@ -80,15 +80,18 @@ def _same_bits(cases):
 
 def test_the_same_bits_with_small_loops_on_and_off():
     """Catches: a loop compiled into one kernel computing other float bits than its
-    thunks (another fusion or summation order), in lockstep (600 CartPole learners: a
-    full 512-learner chunk) or on lanes."""
-    _same_bits([("CartPole-v1", "optimistic", "lockstep", 600),
-                ("CartPole-v1", "optimistic", "lanes", 40)])
+    thunks (another fusion or summation order), in lockstep or on lanes (CartPole,
+    40 and 24 learners: each case its own digest)."""
+    _same_bits([("CartPole-v1", "optimistic", "lockstep", 40),
+                ("CartPole-v1", "optimistic", "lanes", 24)])
 
 
 @pytest.mark.slow
 def test_the_same_bits_with_small_loops_on_and_off_everywhere():
-    _same_bits([("chase_ball", "optimistic", "lockstep", 24),
+    """The same in full chunks (600 CartPole learners: a full 512-learner chunk) and
+    on the other tasks."""
+    _same_bits([("CartPole-v1", "optimistic", "lockstep", 600),
+                ("chase_ball", "optimistic", "lockstep", 24),
                 ("chase_ball", "paper", "lanes", 24),
                 ("MountainCar-v0", "optimistic", "lanes", 40),
                 ("Acrobot-v1", "optimistic", "lockstep", 40)])
