@@ -120,6 +120,7 @@ def test_cartpole_no_recompilation_and_vmap_over_env_params(cart):
     assert pay.shape == (7, 10) and suc.dtype == bool
 
 
+@pytest.mark.slow   # 20 s; tests/test_trainer.py checks device counts on chase-ball by default
 def test_results_identical_across_device_counts_on_a_gymnax_task(cart, tmp_path):
     env, config, r = cart
     out = tmp_path / "four.npz"

@@ -51,7 +51,7 @@ def _env(name, kw):
 
 
 #: The default suite runs these cases; the others are in the slow tier (15 s each).
-DEFAULT = ("CartPole-v1", "chase_ball optimistic", "user env")
+DEFAULT = ("CartPole-v1", "user env")
 
 
 @pytest.mark.parametrize("case", [c if c in DEFAULT else pytest.param(c, marks=pytest.mark.slow)
@@ -156,6 +156,7 @@ def test_bad_stepping_is_refused_before_compiling():
         fqjax.train(0, fqjax.Config(blocks=1), None, 2, lanes=32)
 
 
+@pytest.mark.slow   # 30 s: chase-ball's paper programs on lanes, compiled for this test alone
 def test_cli_trains_with_lanes(tmp_path):
     """``fqjax train --stepping lanes`` gives the lockstep command's result file."""
     from fqjax.app.cli import main

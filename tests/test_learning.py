@@ -73,7 +73,10 @@ def _needs(task):
         require("gymnax")
 
 
-@pytest.fixture(scope="module", params=sorted(SMALL))
+#: Acrobot-v1 runs in the slow tier (33 s; its 2^6 grid has nothing coarser to pilot, and
+#: its defaults are checked there at 1000 learners too).
+@pytest.fixture(scope="module", params=[
+    pytest.param(t, marks=pytest.mark.slow) if t == "Acrobot-v1" else t for t in sorted(SMALL)])
 def small_run(request):
     task = request.param
     _needs(task)

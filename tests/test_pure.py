@@ -19,8 +19,9 @@ def ulps(a, b):
     return int(np.abs(line(a) - line(b)).max())
 
 
-@pytest.mark.parametrize("extra", [{}, {"selection": "optimistic"}, {"best": "retest",
-                                                                      "selection": "egreedy"}])
+@pytest.mark.parametrize("extra", [{}, pytest.param({"selection": "optimistic"},
+                                                   marks=pytest.mark.slow),
+                                   {"best": "retest", "selection": "egreedy"}])
 def test_make_train_under_users_jit_vmap_matches_train(extra):
     """Every output of ``jit(vmap(make_train))`` against ``fqjax.train``'s Result: the
     trials (payoff, success, steps), the best FCS and its payoff (incl. the re-test's

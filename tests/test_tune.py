@@ -1,5 +1,6 @@
 """fqjax tune: the file's checks, a 2-batch search, pruning, SIGKILL and resume, two
 processes on one embedded storage (docs/tune.md)."""
+import json
 import os
 import random
 import signal
@@ -150,7 +151,7 @@ def test_a_host_whose_heartbeat_stopped_has_its_configurations_queued_again(tmp_
     owner = claims.Owner(tmp_path)
     try:
         mk = lambda s: tu.make_sampler(spec, s)  # noqa: E731
-        with tu._quiet():
+        with tu.quiet():
             got = claims.claim(study, owner, dists, mk, spec.seed, spec.trials, spec.batch,
                                embedded)
             assert sorted(k for _, k in got) == [1]             # 0 is the other host's
@@ -188,7 +189,7 @@ def test_two_batch_search_writes_its_outputs(reference, capsys):
         "alpha", "epsilon", "env.camera"]
     assert [r[:3] for r in rows[1:]] == [["0", "1", "complete"], ["1", "1", "complete"],
                                          ["2", "2", "complete"], ["3", "2", "complete"]]
-    summary = tu.json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] == 4 and len(summary["confirm"]) == 2
     assert summary["learners"] == {"search": 8, "confirm": 8}
     best = summary["best"]

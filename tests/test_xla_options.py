@@ -78,6 +78,7 @@ def _same_bits(cases):
     assert len(set(on.values())) == len(on)
 
 
+@pytest.mark.slow   # 70 s: four programs compiled in two processes
 def test_the_same_bits_with_small_loops_on_and_off():
     """Catches: a loop compiled into one kernel computing other float bits than its
     thunks (another fusion or summation order), in lockstep or on lanes (CartPole,

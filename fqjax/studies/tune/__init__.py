@@ -58,8 +58,6 @@ figures). Studies layer: it imports the population and the sweeps below it, neve
 """
 from __future__ import annotations
 
-import json  # noqa: F401  (the old module's name: tests/test_tune.py reads ``tune.json``)
-
 from fqjax.studies.tune.confirm import format_summary, set_args, trials_table, write_outputs
 from fqjax.studies.tune.optuna_parts import (distributions, make_pruner, make_sampler, quiet,
                                              require_optuna)
@@ -69,9 +67,6 @@ from fqjax.studies.tune.spec import (OBJECTIVES, PRUNERS, RESULT, SAMPLERS, SOUR
 from fqjax.studies.tune.storage import finished, open_study
 from fqjax.studies.tune.training import evaluate_batch
 from fqjax.studies.tune.tune_file import load, parse
-
-#: The old module's name of :func:`quiet` (tests/test_tune.py uses it).
-_quiet = quiet
 
 __all__ = ["OBJECTIVES", "PRUNERS", "RESULT", "SAMPLERS", "SOURCE", "Tune", "TuneError",
            "distributions", "evaluate_batch", "finished", "format_summary", "load",
