@@ -4,7 +4,9 @@ Most of the suite's time is XLA compiling the trainer's programs, and many tests
 compile the same ones: both pytest-xdist workers, and every ``fqjax`` command a test
 starts in a subprocess. So the run shares JAX's persistent compilation cache: the
 first process to compile a program writes it to a folder, the others load it (the
-same executable, so the same bits). The folder is made fresh for each run and
+same executable, so the same bits). Only the default suite (``-m 'not slow'``) does
+this; its one test that SIGKILLs a process starts it without the cache. The folder is
+made fresh for each run and
 removed at its end, so a run never sees another run's programs; set
 ``JAX_COMPILATION_CACHE_DIR`` yourself to keep one between runs (it is then left
 alone). The variables are set in the controlling process before JAX starts, and
@@ -21,6 +23,10 @@ MIN_COMPILE_SECS = "0.2"
 
 def pytest_configure(config):
     if hasattr(config, "workerinput"):      # an xdist worker: the controller set it up
+        return
+    if "not slow" not in (config.option.markexpr or ""):
+        # The slow tier SIGKILLs processes at random moments, and JAX writes a cache
+        # entry in place: a kill could leave half of one for the next process to load.
         return
     if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
         folder = tempfile.mkdtemp(prefix="fqjax-tests-xla-")

@@ -251,9 +251,12 @@ def test_pruning_stops_a_run_whose_configurations_are_all_pruned(reference, tmp_
 
 
 def _start(root, out):
+    """A ``fqjax tune`` process that these tests may SIGKILL: it keeps out of the suite's
+    compilation cache (JAX writes an entry in place, so a kill could leave half of one)."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     return subprocess.Popen([sys.executable, "-m", "fqjax", "tune", str(root / "tiny.toml"),
                              "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+                            stderr=subprocess.STDOUT, text=True, env=env)
 
 
 def _states(out):
