@@ -48,19 +48,21 @@ def evaluate_fcs(root, ids, winners, params_b, config, env, devices, chunk_size,
     return tuple(np.concatenate(column) for column in zip(*parts))
 
 
-def pick_by_retest(root, ids, winners, params_b, config, env, devices, chunk_size):
+def pick_by_retest(root, ids, winners, params_b, config, env, devices, chunk_size,
+                   steps=False):
     """``best="retest"``'s pick among each learner's FCSs ``winners`` i32[N, F, rules]:
     every FCS re-tested greedily on the learner's re-test runs (``keys.retest_key``,
     ``env.num_test_starts`` of them, from the test starts), the best mean payoff, ties
-    to the latest. Returns (FCS i32[N, rules], its score f32[N], the re-test's env
-    steps over all F FCSs i64[N])."""
-    pay, _, steps = evaluate_fcs(root, ids, winners, params_b, config, env, devices,
-                                 chunk_size, retest=True, steps=True)
-    score = pay.mean(-1)
+    to the latest. Returns (FCS i32[N, rules], its score f32[N]), and with ``steps``
+    the re-test's env steps over all F FCSs i64[N] (a program that counts them: the
+    trainer, which does not report them, runs the one without)."""
+    out = evaluate_fcs(root, ids, winners, params_b, config, env, devices, chunk_size,
+                       retest=True, steps=steps)
+    score = out[0].mean(-1)
     j = best_trial(score)
     rows = np.arange(len(ids))
-    return (np.asarray(winners)[rows, j], score[rows, j],
-            steps.astype(np.int64).sum(axis=(1, 2)))
+    pick = (np.asarray(winners)[rows, j], score[rows, j])
+    return pick + (out[2].astype(np.int64).sum(axis=(1, 2)),) if steps else pick
 
 
 def retest(result: Result, winners, *, devices=None, chunk_size=None):
@@ -73,7 +75,7 @@ def retest(result: Result, winners, *, devices=None, chunk_size=None):
     the same run with ``best="retest"`` picks.
 
     Returns (best FCS i32[N, rules], its mean re-test payoff f32[N], the env steps the
-    re-test took i64[N], all F FCSs' runs). Chunked and sharded as :func:`evaluate`.
+    re-test took over all F FCSs' runs i64[N]). Chunked and sharded as :func:`evaluate`.
     """
     winners = np.asarray(winners)
     n, rules = result.num_learners, result.config.num_rules
@@ -83,7 +85,7 @@ def retest(result: Result, winners, *, devices=None, chunk_size=None):
     chunk_size = check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
     env = resolve(result.env)
     return pick_by_retest(jnp.asarray(result.key), np.asarray(result.learner_ids), winners,
-                          result.params, result.config, env, devices, chunk_size)
+                          result.params, result.config, env, devices, chunk_size, steps=True)
 
 
 def warm_evaluate(result_like, *, devices=None, chunk_size=None, runs=None):

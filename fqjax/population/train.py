@@ -205,9 +205,8 @@ def _best_of_last_block(last: BlockOutput, root, ids, params_host, config: Confi
     """Each learner's best FCS of the last block and its score: the trial payoff, or
     (``best="retest"``) the mean payoff of a greedy re-test on its own runs."""
     if config.best == "retest":
-        fcs, score, _ = pick_by_retest(root, ids, last.winners, params_host, config, env,
-                                       devices, chunk_size)
-        return fcs, score
+        return pick_by_retest(root, ids, last.winners, params_host, config, env, devices,
+                              chunk_size)
     best_j = best_trial(last.payoff)
     rows = np.arange(len(ids))
     return last.winners[rows, best_j], last.payoff[rows, best_j]
