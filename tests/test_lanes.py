@@ -2,6 +2,7 @@
 on lanes refilled from a queue give the lockstep trainer's trials, learner by learner,
 whatever the lanes, N or devices; callbacks and continuations keep their meaning."""
 import sys
+import threading
 from pathlib import Path
 
 import jax
@@ -165,6 +166,29 @@ def test_cli_trains_with_lanes(tmp_path):
         main(args + ["--out", str(tmp_path / stepping), "--stepping", stepping])
     a, b = (fqjax.load_result(tmp_path / s / "result.npz") for s in ("lockstep", "lanes"))
     _same_trials(a, b, "fqjax train")
+
+
+def test_cli_passes_stepping_and_lanes_to_train(tmp_path, monkeypatch):
+    """``fqjax train --stepping lanes --lanes 8`` reaches ``train`` as those arguments
+    (the default tier's guard of the command's lanes path; the slow tier runs it for
+    real above). Catches: the command dropping ``--stepping`` or ``--lanes``."""
+    from fqjax.app import train_command
+    from fqjax.app.cli import main
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_train(*args, **kwargs):
+        seen.update(kwargs)
+        raise Stop
+    monkeypatch.setattr(train_command, "train", fake_train)
+    monkeypatch.setattr(train_command, "warm_evaluate", lambda *a, **k: threading.Thread())
+    monkeypatch.setattr(train_command, "_warm_rollout", lambda *a, **k: threading.Thread())
+    with pytest.raises(Stop):
+        main(["train", "--learners", "5", "--blocks", "1", "--trials-per-block", "2",
+              "--out", str(tmp_path), "--stepping", "lanes", "--lanes", "8"])
+    assert seen["stepping"] == "lanes" and seen["lanes"] == 8
 
 
 def test_lanes_do_not_idle_between_trials_or_learners():
