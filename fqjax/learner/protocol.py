@@ -71,17 +71,31 @@ def greedy_test(learner_key, fcs_set, params, config: Config, env, runs: int,
     one learner. Run i (from ``first_run``) starts from the env's test start
     ``i % num_test_starts`` with key ``keys.test_key(learner_key, i)`` (the final
     test) or ``keys.retest_key(learner_key, i)`` (``best="retest"``'s selection); the
-    same runs for each FCS. ``steps``: also each run's env steps ``i32[F, runs]``."""
-    run_key = keys.retest_key if retest else keys.test_key
-    index = first_run + jnp.arange(runs)
-    run_keys = jax.vmap(lambda i: run_key(learner_key, i))(index)
+    same runs for each FCS. ``steps``: also each run's env steps ``i32[F, runs]``.
 
-    def per_fcs(w):
-        r = jax.vmap(lambda k, i: test_run(k, w, i % env.num_test_starts, params, config,
-                                           env))(run_keys, index)
-        out = (r.payoff, jnp.asarray(r.success, bool))
-        return out + (r.steps,) if steps else out
-    return jax.vmap(per_fcs)(fcs_set)
+    Every (FCS, run) is one row of a single ``vmap`` of ``test_run``: JAX batches the
+    step loop's body once per vmap level and pass, so a vmap each for the FCSs and the
+    runs made tracing the population's test 1.5x slower (docs/speed.md). The params
+    stay outside that vmap: copied onto every row (one vmap over learners, FCSs and
+    runs, twice as fast again), XLA compiled Acrobot-v1's dynamics to other float bits
+    and 10 of 400 test runs ended differently."""
+    f = fcs_set.shape[0]
+    run_key = keys.retest_key if retest else keys.test_key
+    index = jnp.tile(first_run + jnp.arange(runs), f)
+    k = jax.vmap(lambda i: run_key(learner_key, i))(index)
+    w = jnp.repeat(jnp.asarray(fcs_set), runs, axis=0)
+    r = jax.vmap(lambda k, w, i: test_run(k, w, i % env.num_test_starts, params, config,
+                                          env))(k, w, index)
+    out = (r.payoff, jnp.asarray(r.success, bool)) + ((r.steps,) if steps else ())
+    return tuple(o.reshape(f, runs) for o in out)
+
+
+def greedy_tests(learner_keys, fcs_sets, params, config: Config, env, runs: int,
+                 first_run: int = 0, retest: bool = False, steps: bool = False):
+    """:func:`greedy_test` of n learners: keys ``u32[n, 2]``, FCSs ``i32[n, F, rules]``,
+    params with a leading learner axis; outputs ``[n, F, runs]``."""
+    return jax.vmap(lambda k, w, p: greedy_test(k, w, p, config, env, runs, first_run, retest,
+                                                steps))(learner_keys, fcs_sets, params)
 
 
 def best_trial(score):
