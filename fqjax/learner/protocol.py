@@ -73,21 +73,23 @@ def greedy_test(learner_key, fcs_set, params, config: Config, env, runs: int,
     test) or ``keys.retest_key(learner_key, i)`` (``best="retest"``'s selection); the
     same runs for each FCS. ``steps``: also each run's env steps ``i32[F, runs]``.
 
-    Every (FCS, run) is one row of a single ``vmap`` of ``test_run``: JAX batches the
-    step loop's body once per vmap level and pass, so a vmap each for the FCSs and the
-    runs made tracing the population's test 1.5x slower (docs/speed.md). The params
-    stay outside that vmap: copied onto every row (one vmap over learners, FCSs and
-    runs, twice as fast again), XLA compiled Acrobot-v1's dynamics to other float bits
-    and 10 of 400 test runs ended differently."""
-    f = fcs_set.shape[0]
+    With one FCS (the final test) its runs are the rows of one ``vmap``; JAX batches
+    the step loop's body once per vmap level and pass, and a vmap for the single FCS
+    made tracing the population's test 1.5x slower (docs/speed.md). With several (the
+    re-test) the FCSs keep their own vmap: as rows, each run carried its FCS's winners
+    and the re-test ran 7% slower. The params stay outside both (copied onto every
+    row, XLA compiled Acrobot-v1's dynamics to other float bits)."""
     run_key = keys.retest_key if retest else keys.test_key
-    index = jnp.tile(first_run + jnp.arange(runs), f)
-    k = jax.vmap(lambda i: run_key(learner_key, i))(index)
-    w = jnp.repeat(jnp.asarray(fcs_set), runs, axis=0)
-    r = jax.vmap(lambda k, w, i: test_run(k, w, i % env.num_test_starts, params, config,
-                                          env))(k, w, index)
-    out = (r.payoff, jnp.asarray(r.success, bool)) + ((r.steps,) if steps else ())
-    return tuple(o.reshape(f, runs) for o in out)
+    index = first_run + jnp.arange(runs)
+    run_keys = jax.vmap(lambda i: run_key(learner_key, i))(index)
+
+    def per_fcs(w):
+        r = jax.vmap(lambda k, i: test_run(k, w, i % env.num_test_starts, params, config,
+                                           env))(run_keys, index)
+        return (r.payoff, jnp.asarray(r.success, bool)) + ((r.steps,) if steps else ())
+    if fcs_set.shape[0] == 1:
+        return tuple(o[None] for o in per_fcs(jnp.asarray(fcs_set)[0]))
+    return jax.vmap(per_fcs)(fcs_set)
 
 
 def greedy_tests(learner_keys, fcs_sets, params, config: Config, env, runs: int,
