@@ -92,14 +92,6 @@ def greedy_test(learner_key, fcs_set, params, config: Config, env, runs: int,
     return jax.vmap(per_fcs)(fcs_set)
 
 
-def greedy_tests(learner_keys, fcs_sets, params, config: Config, env, runs: int,
-                 first_run: int = 0, retest: bool = False, steps: bool = False):
-    """:func:`greedy_test` of n learners: keys ``u32[n, 2]``, FCSs ``i32[n, F, rules]``,
-    params with a leading learner axis; outputs ``[n, F, runs]``."""
-    return jax.vmap(lambda k, w, p: greedy_test(k, w, p, config, env, runs, first_run, retest,
-                                                steps))(learner_keys, fcs_sets, params)
-
-
 def best_trial(score):
     """Index of the best of a block's trials (last axis of ``score``); ties go to the
     latest trial. NumPy in, NumPy out; JAX in, JAX out."""

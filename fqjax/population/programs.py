@@ -21,7 +21,7 @@ from jax.sharding import PartitionSpec as P
 from fqjax import keys
 from fqjax.config import Config
 from fqjax.core import ga, rng
-from fqjax.learner.protocol import greedy_tests, protocol_trial
+from fqjax.learner.protocol import greedy_test, protocol_trial
 from fqjax.learner.state import LearnerState, fired_dtype, init
 from fqjax.population.layout import mesh, to_last
 from fqjax.xla_options import compiler_options
@@ -112,13 +112,13 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
 def test_program(config: Config, env, devices: tuple, retest: bool, runs: int,
                  first_run: int, steps: bool = False):
     """Greedy payoff and success ``[n, F, runs]`` of F FCSs per learner
-    (:func:`fqjax.learner.protocol.greedy_tests`), and with ``steps`` each run's env
+    (:func:`fqjax.learner.protocol.greedy_test`), and with ``steps`` each run's env
     steps, sharded over the learners (one program per device). ``config``: its
     structure (``Config.structure``)."""
 
     def test_all(learner_keys, winners, params):
-        return greedy_tests(learner_keys, winners, params, config, env, runs, first_run,
-                            retest, steps)
+        return jax.vmap(lambda k, w, p: greedy_test(k, w, p, config, env, runs, first_run,
+                                                    retest, steps))(learner_keys, winners, params)
 
     first = P("learners")
     return jax.jit(jax.shard_map(test_all, mesh=mesh(devices), in_specs=(first, first, first),
