@@ -145,6 +145,35 @@ def test_rollout_and_test_fcs(result):
         fqjax.rollout(ChaseBall(), np.zeros(5, np.int32), (50.0, 110.0, 0.0))
 
 
+def test_evaluate_tests_the_given_fcs_from_every_test_start(result):
+    """``evaluate(result, fcs)``'s run j of learner i is ``rollout(result, i, index=j)``
+    of that FCS: chase-ball's two test starts, learner i's test keys.
+
+    Catches: evaluate testing ``best_fcs`` whatever fcs it is given; every test run
+    starting from test start 0."""
+    import dataclasses
+    other = np.roll(result.best_fcs, 1, axis=0)
+    other[:, :5] = np.arange(5) % 6                   # an FCS no learner found
+    pay, suc = fqjax.evaluate(result, other)
+    mixed = dataclasses.replace(result, best_fcs=other)
+    runs = [[fqjax.rollout(mixed, i, index=j) for j in (0, 1)] for i in range(7)]
+    np.testing.assert_array_equal(pay, [[float(r.payoff) for r in row] for row in runs])
+    np.testing.assert_array_equal(suc, [[bool(r.success) for r in row] for row in runs])
+    assert not np.array_equal(pay[:, 0], pay[:, 1])     # the two starts tell apart
+    assert not np.array_equal(runs[0][0].poses[0], runs[0][1].poses[0])
+
+
+def test_best_trial_ties_go_to_the_latest_trial():
+    """The best-FCS pick (``best="payoff"`` and the re-test's score) breaks ties
+    towards the latest trial, in NumPy and in JAX."""
+    from fqjax.learner.protocol import best_trial
+    score = np.array([[0.5, 0.7, 0.7, 0.1], [0.2, 0.2, 0.2, 0.2], [0.9, 0.1, 0.3, 0.3]],
+                     np.float32)
+    expect = [2, 3, 0]
+    np.testing.assert_array_equal(best_trial(score), expect)
+    np.testing.assert_array_equal(np.asarray(best_trial(jnp.asarray(score))), expect)
+
+
 @pytest.mark.parametrize("change, match", [
     ({"alpha": 1.5}, r"params.alpha = 1.5 is outside its range \(0.0, 1.0\]"),
     ({"gamma": np.nan}, r"params.gamma = nan is not finite"),

@@ -105,3 +105,26 @@ def test_bench_reports_the_option():
     # pytest imports the test modules, and fqjax with them, before any test runs
     if xla_options.SMALL_LOOPS == "set":
         assert facts["small_loop_kernels"] is True
+
+
+def test_every_population_program_is_compiled_with_the_options():
+    """Every ``jax.jit`` of the population's programs (fqjax/population/) passes
+    ``compiler_options=`` (YNNPACK's fusions off: sums over the learners that do not
+    depend on the batch; module docstring of fqjax.xla_options). The bit checks that
+    need the option (``test_full_chunks``) fail only on CPUs whose XLA uses YNNPACK
+    there, so this reads the source.
+
+    Catches: a program of programs.py or lanes.py compiled without the options."""
+    import ast
+    import pathlib
+    import fqjax.population
+    folder = pathlib.Path(fqjax.population.__file__).parent
+    calls = []
+    for path in sorted(folder.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and ast.unparse(node.func) == "jax.jit":
+                calls.append((path.name, node.lineno,
+                              {k.arg for k in node.keywords}))
+    assert len(calls) >= 3, calls        # init and block (programs.py), lanes, the test
+    missing = [(name, line) for name, line, kws in calls if "compiler_options" not in kws]
+    assert not missing, f"jax.jit without compiler_options= at {missing}"
