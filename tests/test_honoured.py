@@ -120,9 +120,25 @@ def test_best_fcs_is_the_best_trial_of_the_last_block():
 
 
 def test_best_retest_scores_are_its_own_reruns():
+    """best="retest": the best FCS's score is the mean payoff of its re-test runs j =
+    0, 1 (chase-ball's two test starts) with ``keys.retest_key(learner key, j)``, a
+    stream of their own: not the final test's keys (the slow
+    ``test_retest_choice_does_not_see_the_final_tests_noise`` shows what that costs),
+    and not the training trial's payoff.
+
+    Catches: the re-test run on the final test's keys (``retest=False``)."""
+    from fqjax import keys
     r = fqjax.train(0, CFG.replace(selection="egreedy", best="retest"), None, 8)
     assert np.all((r.best_payoff >= 0) & (r.best_payoff <= 1))
     assert not np.array_equal(r.best_payoff, r.payoff[:, -3:].max(axis=1))
+    own, final = [], []
+    for i in range(8):
+        runs = [(fqjax.rollout(r, i, index=j, key=keys.retest_key(r.learner_key(i), j)),
+                 fqjax.rollout(r, i, index=j)) for j in (0, 1)]
+        own.append(np.mean([float(a.payoff) for a, _ in runs], dtype=np.float32))
+        final.append(np.mean([float(b.payoff) for _, b in runs], dtype=np.float32))
+    np.testing.assert_allclose(r.best_payoff, own, rtol=0, atol=1e-6)
+    assert not np.allclose(r.best_payoff, final, rtol=0, atol=1e-6)
 
 
 def test_random_starts_are_random_and_in_the_left_of_the_pitch():

@@ -87,8 +87,9 @@ def cart():
 
 def test_lanes_results_do_not_depend_on_lanes_n_or_devices(cart):
     """The same learners with 16 or 48 lanes, alone (learner_ids) or among others, on
-    one device or two: bit for bit the same, floats included (and the lockstep
-    trainer's).
+    one device or two: bit for bit the same, floats included. (Lanes against lockstep:
+    ``test_lanes_give_the_lockstep_trials``; lockstep on one device or two:
+    tests/test_trainer.py.)
 
     Catches: a learner's numbers depending on its lane (e.g. the lane index, not the
     queue slot, used as the learner)."""
@@ -97,9 +98,8 @@ def test_lanes_results_do_not_depend_on_lanes_n_or_devices(cart):
                       devices=jax.devices()[:1])
     other = [fqjax.train(5, config, None, 40, env, stepping="lanes", lanes=48),
              fqjax.train(5, config, None, 3, env, stepping="lanes", learner_ids=[7, 21, 39],
-                         devices=jax.devices()[:1]),
-             fqjax.train(5, config, None, 40, env)]
-    rows = [slice(None), [7, 21, 39], slice(None)]
+                         devices=jax.devices()[:1])]
+    rows = [slice(None), [7, 21, 39]]
     for r, sel in zip(other, rows):
         for name in DECISIONS:
             np.testing.assert_array_equal(getattr(r, name), getattr(ref, name)[sel])

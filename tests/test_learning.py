@@ -4,8 +4,9 @@ Default suite: on every task, a small population learns (its payoff rises over t
 protocol) and its best FCSs beat uniformly random FCSs on the very same greedy-test
 runs (same keys, same starts: a paired comparison, ``sweeps/random_fcs.py``'s
 baseline). Few learners; chase-ball runs a short protocol, the gymnax tasks the
-paper's at their derived defaults (so these also guard the defaults, issue 23); the
-four tasks cost about two minutes together on 2 cores.
+paper's at their derived defaults (so these also guard the defaults, issue 23):
+chase-ball and MountainCar-v0 in the default suite (about 40 s together on 2 cores),
+CartPole-v1 and Acrobot-v1 in the slow tier.
 
 Slow tier (``pytest -m slow``): the headline figures reproduce within the 95% CIs
 that the docs print beside them (1000 learners each, the documented commands): the
@@ -73,10 +74,16 @@ def _needs(task):
         require("gymnax")
 
 
-#: Acrobot-v1 runs in the slow tier (33 s; its 2^6 grid has nothing coarser to pilot, and
-#: its defaults are checked there at 1000 learners too).
+#: In the slow tier: Acrobot-v1 (33 s; its 2^6 grid has nothing coarser to pilot) and
+#: CartPole-v1 (60 s: 16 learners through 300 trials of up to 500 steps, then the
+#: re-test). Both tasks' defaults are checked there at 1000 learners too
+#: (``test_gymnax_defaults_headlines_reproduce``); the default suite keeps chase-ball
+#: and MountainCar-v0, which catch the same learner bugs (the list below).
+SLOW_TASKS = ("Acrobot-v1", "CartPole-v1")
+
+
 @pytest.fixture(scope="module", params=[
-    pytest.param(t, marks=pytest.mark.slow) if t == "Acrobot-v1" else t for t in sorted(SMALL)])
+    pytest.param(t, marks=pytest.mark.slow) if t in SLOW_TASKS else t for t in sorted(SMALL)])
 def small_run(request):
     task = request.param
     _needs(task)

@@ -113,10 +113,12 @@ def test_edge_params_match_reference(name, selection):
 
 @pytest.mark.parametrize("name", ["default", "ga_step"])
 def test_step_by_step_matches_reference(name):
-    """After every step k of a trial (a trial cut at k steps), the tables agree."""
+    """After step k of a trial (a trial cut at k steps: the first step, the first
+    trace carried over, and two longer ones), the tables agree. (Each k is a program
+    of its own: the trial length is static.)"""
     config = fqjax.Config(**CONFIGS[name])
     params = params_for_test()
-    for k in (1, 2, 3, 5, 8, 13):
+    for k in (1, 2, 5, 13):
         for t, state, out, learner, r in run_both(config, params, k, trials=2, seed=k):
             assert_same(state, out, learner, r, f"{name}, {k} steps, trial {t}")
 

@@ -271,6 +271,8 @@ def test_results_identical_across_chunk_sizes(result):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow   # 20 s: 256 learners, for the statistics; the default suite checks the
+# re-test's keys exactly (tests/test_honoured.py::test_best_retest_scores_are_its_own_reruns)
 def test_retest_choice_does_not_see_the_final_tests_noise():
     """best="retest" picks among the last block's FCSs on runs of its own stream, so
     the FCSs it picks pass the final test (runs 0, 1) as often as a re-test from the
