@@ -32,6 +32,41 @@ def no_training(monkeypatch):
     monkeypatch.setattr(resolution, "_MEMO", {})
 
 
+def test_the_pilot_keeps_the_grid_more_learners_pass_on(monkeypatch):
+    """``_run_pilot`` trains each candidate and keeps the coarser grid only where a
+    larger share of its learners pass every test start (a tie keeps the budget rule's),
+    and ``default_config`` builds the grid kept. The training is replaced by learners
+    whose success is given per grid, so this runs in a second; the real pilot on Park
+    is the slow ``test_a_user_env_that_wants_a_coarser_grid_gets_it_and_learns``.
+
+    Catches: the comparison flipped, or the shares of the wrong candidate."""
+    from fqjax.population import evaluate as evaluate_module
+    from fqjax.population import train as train_module
+    park = _study_envs().Park()
+    monkeypatch.setattr(resolution, "_MEMO", {})
+    passing = {}
+    n = resolution.PILOT_LEARNERS
+
+    def fake_train(seed, config, params, num_learners, env):
+        assert (seed, num_learners, env) == (resolution.PILOT_SEED, n, park)
+        return resolution.sets_of(config)
+
+    def fake_evaluate(sets):
+        k = passing[sets]
+        return None, np.arange(n)[:, None].repeat(2, axis=1) < k
+    monkeypatch.setattr(train_module, "train", fake_train)
+    monkeypatch.setattr(evaluate_module, "evaluate", fake_evaluate)
+    for fine, coarse, kept in ((10, 40, (4, 4)), (40, 10, (6, 6)), (20, 20, (6, 6))):
+        passing.update({(6, 6): fine, (4, 4): coarse})
+        monkeypatch.setattr(resolution, "_MEMO", {})
+        pilot = fqjax.resolution_pilot(park)
+        assert pilot.candidates == ((6, 6), (4, 4)) and pilot.sets == kept, pilot
+        assert pilot.shares == (fine / n, coarse / n)
+        config = fqjax.default_config(park, selection="optimistic")
+        assert tuple(len(c) for c in config.centers) == kept
+
+
+@pytest.mark.slow   # 35 s: the pilot's 2 x 64 learners and 64 more at the defaults
 def test_a_user_env_that_wants_a_coarser_grid_gets_it_and_learns():
     """Park (2 inputs, 3 commands): the budget rule's 6x6 passes all test starts for
     about half the learners, 4x4 for 94-95% (docs/defaults_study/README.md,

@@ -290,6 +290,9 @@ def test_retest_choice_does_not_see_the_final_tests_noise():
     assert abs(d.mean()) <= 4 * se + 1e-9, (final.all(axis=1).mean(), fresh.all(axis=1).mean())
 
 
+@pytest.mark.slow   # 15 s: two programs for this test alone; the default suite's parity
+# cases signed_average and power_average check dq_estimate="average" step by step
+# against the NumPy reference (tests/test_parity.py)
 def test_dq_estimate_average_changes_the_model():
     """With dq_estimate="average" accuracy is computed from the averaged error, so
     fitness (and what the GA does with it) differs from "latest"."""
