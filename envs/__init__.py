@@ -4,7 +4,9 @@
   fqjax environment. Importing this package registers it with brax, so
   ``brax.envs.get_environment("chase_ball")`` works.
 - ``gymnax_env.GymnaxEnv``: any gymnax task with discrete actions, adapted to the
-  fqjax environment protocol (imported on first use; needs gymnax).
+  fqjax environment protocol (imported on first use; needs gymnax);
+  ``gymnax_continuous.GymnaxContinuousEnv`` the same for tasks with continuous
+  actions (Pendulum-v1, MountainCarContinuous-v0).
 
 This package never imports ``fqjax``: the environments stand alone, and fqjax
 calls them through its protocol (``fqjax.env.Environment``).
@@ -49,11 +51,14 @@ def __getattr__(name):
     if name == "GymnaxEnv":
         from .gymnax_env import GymnaxEnv
         return GymnaxEnv
+    if name == "GymnaxContinuousEnv":
+        from .gymnax_continuous import GymnaxContinuousEnv
+        return GymnaxContinuousEnv
     raise AttributeError(f"module 'fqjax_envs' has no attribute {name!r}")
 
 
 __all__ = [
     "COMMANDS", "NOISE_SIZE", "NUM_COMMANDS", "OBS_NAMES", "PAPER_POSES", "RESET_NOISE_SIZE",
-    "ChaseBall", "EnvParams", "EnvState", "GymnaxEnv", "command_index", "command_velocities",
+    "ChaseBall", "EnvParams", "EnvState", "GymnaxContinuousEnv", "GymnaxEnv", "command_index", "command_velocities",
     "payoff", "random_pose", "reset_to", "step_command", "step_velocity", "wrap_angle",
 ]

@@ -6,7 +6,8 @@ Spec sheet of the adapter (every task)
 Observation  gymnax's observation, flattened to f32[n]; inputs named after the
              task's state (table ``TASKS``) or ``obs_0 ... obs_{n-1}``.
 Commands     gymnax's ``Discrete(K)`` actions, by index; named per task or
-             ``action_0 ...``. Tasks with continuous actions are refused.
+             ``action_0 ...``. Tasks with continuous actions (``Box`` spaces) are
+             ``gymnax_continuous.GymnaxContinuousEnv``'s.
 Start        gymnax's own ``reset_env`` draws the start state from its key, for
              training trials (``Config(start="random")``, the default for these
              tasks) and for the greedy test (``num_test_starts`` runs, 10 by
@@ -92,22 +93,25 @@ class GymnaxEnv:
       **make_kwargs: passed to ``gymnax.make``.
     """
 
+    _TASKS = TASKS
     batched = False
     absorbing = False
     noise_size = 0
     reset_noise_size = 0
 
     def __init__(self, name: str, max_steps: int | None = None, num_test_starts: int = 10,
-                 reward_range=None, success=None, **make_kwargs):
+                 reward_range=None, success=None, _continuous: bool = False, **make_kwargs):
         import gymnax
         from gymnax.environments import spaces
         self.name = name
         self._gym, params = gymnax.make(name, **make_kwargs)
         space = self._gym.action_space(params)
-        if not isinstance(space, spaces.Discrete):
-            raise ValueError(f"{name} has {type(space).__name__} actions; fqjax's FCS "
-                             "chooses among discrete commands (gymnax Discrete spaces)")
-        facts = TASKS.get(name, {})
+        want = spaces.Box if _continuous else spaces.Discrete
+        if not isinstance(space, want):
+            raise ValueError(f"{name} has {type(space).__name__} actions; GymnaxEnv takes "
+                             "gymnax Discrete spaces, GymnaxContinuousEnv Box spaces "
+                             "(fqjax.make_env picks the right one)")
+        facts = self._TASKS.get(name, {})
         default_t = int(getattr(params, "max_steps_in_episode", 0)) or 1000
         if max_steps is None:
             max_steps = default_t
@@ -126,10 +130,11 @@ class GymnaxEnv:
         self.obs_names = tuple(facts.get("obs_names", [f"obs_{i}" for i in range(n_obs)]))
         if len(self.obs_names) != n_obs:
             self.obs_names = tuple(f"obs_{i}" for i in range(n_obs))
-        k = int(space.n)
-        names = facts.get("command_names", ())
-        self.command_names = tuple(names) if len(names) == k else tuple(
-            f"action_{i}" for i in range(k))
+        if not _continuous:
+            k = int(space.n)
+            names = facts.get("command_names", ())
+            self.command_names = tuple(names) if len(names) == k else tuple(
+                f"action_{i}" for i in range(k))
         self._given = {"reward_range": reward_range, "success": success}
         if reward_range is None:
             reward_range = facts.get("reward_range") or self._estimate_reward_range()
@@ -138,7 +143,7 @@ class GymnaxEnv:
             raise ValueError(f"reward_range must be finite numbers low < high, got {reward_range!r}")
         self.reward_range = (lo, hi)
         success = facts.get("success", "terminal") if success is None else success
-        if not (success in SUCCESS or (isinstance(success, (int, float))
+        if not (success in SUCCESS + (("hold",) if _continuous else ()) or (isinstance(success, (int, float))
                                        and not isinstance(success, bool)
                                        and math.isfinite(success))):
             raise ValueError(f"success must be one of {SUCCESS} or a return threshold, "
@@ -168,7 +173,7 @@ class GymnaxEnv:
 
     def _estimate_reward_range(self, episodes: int = 32):
         """(min, max) per-step reward over random-action episodes from key 0."""
-        p, k = self.params, len(self.command_names)
+        p = self.params
 
         def episode(key):
             k0, k1 = jax.random.split(key)
@@ -177,7 +182,7 @@ class GymnaxEnv:
             def body(carry, key_t):
                 s, done = carry
                 ka, ks = jax.random.split(key_t)
-                a = jax.random.randint(ka, (), 0, k)
+                a = self._random_action(ka)
                 _, s2, r, term, _ = self._gym.step_env(ks, s, a, p)
                 r = jnp.where(done, jnp.nan, r)
                 s2 = jax.tree.map(lambda a_, b_: jnp.where(done, a_, b_), s, s2)
@@ -190,6 +195,10 @@ class GymnaxEnv:
         rs = rs[np.isfinite(rs)]
         lo, hi = float(rs.min()), float(rs.max())
         return (lo, hi) if hi > lo else (lo, lo + 1.0)
+
+    def _random_action(self, key):
+        """A uniformly random action (a command index here)."""
+        return jax.random.randint(key, (), 0, len(self.command_names))
 
     # -- the fqjax environment protocol --------------------------------------------
 
@@ -253,3 +262,20 @@ class GymnaxEnv:
         if self.success_rule == "survive":
             return ~state.terminal & (state.t >= self.max_steps)
         return state.ret >= jnp.float32(self.success_rule)
+
+
+def make_gymnax(name: str, **kwargs):
+    """The adapter for gymnax task ``name``: ``GymnaxEnv`` for a ``Discrete`` action
+    space, ``gymnax_continuous.GymnaxContinuousEnv`` for a ``Box`` one."""
+    import gymnax
+    from gymnax.environments import spaces
+    make_kwargs = {k: v for k, v in kwargs.items() if k not in _OWN_ARGS}
+    gym, params = gymnax.make(name, **make_kwargs)
+    if isinstance(gym.action_space(params), spaces.Box):
+        from .gymnax_continuous import GymnaxContinuousEnv
+        return GymnaxContinuousEnv(name, **kwargs)
+    return GymnaxEnv(name, **kwargs)
+
+
+#: The adapters' own arguments (the rest go to ``gymnax.make``).
+_OWN_ARGS = ("max_steps", "num_test_starts", "reward_range", "success", "hold_fraction")

@@ -37,6 +37,9 @@ SELECTION_DEFAULTS = {
 #: The structural defaults of every other selection mode.
 _STRUCTURE_DEFAULTS = {"credit": "all", "target": "sarsa", "explore": "constant"}
 
+#: Chase-ball's command count (Config's default).
+_NUM_ACTIONS_DEFAULT = 6
+
 #: Allowed values of every mode field of Config (the first is the default).
 MODES: dict[str, tuple[str, ...]] = {
     "membership": ("triangle", "trapezoid", "gaussian"),
@@ -107,11 +110,18 @@ class Config:
         from the env's ``random_start``.
       trials_per_block, blocks: the protocol (the paper: 10 and 30).
       plateau: trapezoid plateau, as a fraction of each gap between centres.
+      actions: for an env with continuous actions (``env.action_bounds``), the K
+        commands as points of its action space, one tuple of action values per
+        command (``fqjax.default_config`` spreads levels over the bounds,
+        :mod:`fqjax.env.actions`); the env steps on the chosen point, or with
+        ``inference="blend"`` on the phi-weighted mix of the winners' points (FQL).
+        None (the default) for an env of discrete commands. Given,
+        ``num_actions`` is its length.
     """
 
     centers: tuple[tuple[float, ...], ...] = (
         (20.0, 60.0, 120.0), (-_DEG20, 0.0, _DEG20), (-_DEG20, 0.0, _DEG20))
-    num_actions: int = 6
+    num_actions: int = _NUM_ACTIONS_DEFAULT
     membership: str = "triangle"
     tnorm: str = "product"
     inference: str = "vote"
@@ -128,12 +138,13 @@ class Config:
     trials_per_block: int = 10
     blocks: int = 30
     plateau: float = 0.2
+    actions: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self):
         if self.selection not in MODES["selection"]:
             raise ValueError(f"Config.selection must be one of {MODES['selection']}, "
                              f"got {self.selection!r}")
-        for name, value in structure_defaults(self.selection).items():
+        for name, value in structure_defaults(self.selection, self.inference).items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         for name, allowed in MODES.items():
@@ -155,6 +166,10 @@ class Config:
             if any(b <= a for a, b in zip(row, row[1:])):
                 raise ValueError(f"Config.centers[{i}] must be strictly ascending, got {row}")
         object.__setattr__(self, "centers", centers)
+        if self.actions is not None:
+            object.__setattr__(self, "actions", _check_actions(self.actions))
+            if self.num_actions == _NUM_ACTIONS_DEFAULT:
+                object.__setattr__(self, "num_actions", len(self.actions))
         if math.prod(len(row) for row in centers) > MAX_RULES:
             raise ValueError(f"Config.centers give {math.prod(len(r) for r in centers):,} "
                              f"rules (the full grid); at most {MAX_RULES:,} are supported: "
@@ -163,6 +178,9 @@ class Config:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"Config.{name} must be a positive int, got {value!r}")
+        if self.actions is not None and len(self.actions) != self.num_actions:
+            raise ValueError(f"Config.actions has {len(self.actions)} points but "
+                             f"Config.num_actions = {self.num_actions}")
         if self.num_actions > 255:
             raise ValueError(f"Config.num_actions must be at most 255 (winners are stored "
                              f"as u8), got {self.num_actions}")
@@ -170,7 +188,8 @@ class Config:
             raise ValueError(f"Config.plateau must be in [0, 0.5), got {self.plateau!r}")
         if self.credit == "action_set" and self.inference == "blend":
             raise ValueError("Config.credit='action_set' needs a discrete command: "
-                             "it cannot be combined with inference='blend'")
+                             "it cannot be combined with inference='blend' (a blended "
+                             "step credits every active rule's pick: credit='all')")
 
     @property
     def num_rules(self) -> int:
@@ -192,18 +211,49 @@ class Config:
 
     def replace(self, **changes) -> "Config":
         """A copy with ``changes``. A new ``selection`` also brings its structural
-        defaults for the fields that still hold the old selection's defaults."""
-        if "selection" in changes and changes["selection"] != self.selection:
-            old = structure_defaults(self.selection)
-            for name, value in structure_defaults(changes["selection"]).items():
+        defaults for the fields that still hold the old selection's defaults (and a
+        new ``inference`` its credit default: ``all`` under ``blend``)."""
+        selection = changes.get("selection", self.selection)
+        inference = changes.get("inference", self.inference)
+        if (selection, inference) != (self.selection, self.inference):
+            old = structure_defaults(self.selection, self.inference)
+            for name, value in structure_defaults(selection, inference).items():
                 if name not in changes and getattr(self, name) == old[name]:
                     changes[name] = value
         return dataclasses.replace(self, **changes)
 
 
-def structure_defaults(selection: str) -> dict:
-    """The Config fields a selection mode sets when they are left unset."""
-    return {**_STRUCTURE_DEFAULTS, **SELECTION_DEFAULTS.get(selection, {})}
+def structure_defaults(selection: str, inference: str = "vote") -> dict:
+    """The Config fields a selection mode sets when they are left unset. Under
+    ``inference="blend"`` the credit is ``all``: a blended step executes every active
+    rule's pick in proportion to its firing strength, so each is credited by it (FQL;
+    docs/design.md, "Continuous actions")."""
+    out = {**_STRUCTURE_DEFAULTS, **SELECTION_DEFAULTS.get(selection, {})}
+    if inference == "blend":
+        out["credit"] = "all"
+    return out
+
+
+
+def _check_actions(actions) -> tuple[tuple[float, ...], ...]:
+    """``Config.actions`` as a tuple of float tuples, checked: at least 2 distinct
+    finite points of one dimension count."""
+    try:
+        points = tuple(tuple(float(v) for v in p) for p in actions)
+    except (TypeError, ValueError):
+        raise ValueError(f"Config.actions must be a sequence of points (sequences of "
+                         f"numbers), got {actions!r}") from None
+    if len(points) < 2:
+        raise ValueError(f"Config.actions needs at least 2 points, got {points!r}")
+    dims = {len(p) for p in points}
+    if len(dims) != 1 or 0 in dims:
+        raise ValueError(f"Config.actions' points must all have the same number (>= 1) "
+                         f"of action values, got {points!r}")
+    if not all(math.isfinite(v) for p in points for v in p):
+        raise ValueError(f"Config.actions must be finite, got {points!r}")
+    if len(set(points)) != len(points):
+        raise ValueError(f"Config.actions has repeated points: {points!r}")
+    return points
 
 
 @struct.dataclass

@@ -23,8 +23,9 @@ from __future__ import annotations
 import dataclasses
 
 from fqjax.config import Config, Params
-from fqjax.env.derived import (DERIVED, derived_best, derived_numbers, derived_quantiles,
-                                derived_sets)
+from fqjax.env import actions
+from fqjax.env.derived import (DERIVED, derived_best, derived_levels, derived_numbers,
+                                derived_quantiles, derived_sets)
 from fqjax.env.partitions import PROBE_QUANTILES, default_centers
 from fqjax.env.registry import resolve
 
@@ -54,7 +55,13 @@ def derived_config(env=None, sets_per_input=None, **overrides) -> Config:
     partitions)."""
     env = resolve(env)
     start = getattr(env, "start", None) or getattr(env, "default_start", "random")
-    kw = {"num_actions": len(env.command_names), "start": start}
+    kw = {"start": start}
+    if actions.is_continuous(env):
+        points = overrides.get("actions") or actions.level_points(actions.action_bounds(env),
+                                                                  derived_levels(env))
+        kw.update(actions=points, num_actions=len(points), inference="blend")
+    else:
+        kw["num_actions"] = len(env.command_names)
     optimistic = overrides.get("selection", _CONFIG_DEFAULTS["selection"]) == "optimistic"
     if optimistic:
         kw["best"] = derived_best(overrides.get("start", start))
@@ -82,7 +89,11 @@ def _default_sets(env, overrides, optimistic):
               * overrides.get("trials_per_block", _CONFIG_DEFAULTS["trials_per_block"]))
     if not isinstance(trials, int) or isinstance(trials, bool) or trials < 1:
         return 3                            # Config(...) names the bad blocks / trials
-    return derived_sets(env, trials)
+    points = overrides.get("actions")
+    k = len(points) if points is not None else (
+        len(actions.level_points(actions.action_bounds(env), derived_levels(env)))
+        if actions.is_continuous(env) else None)
+    return derived_sets(env, trials, k)
 
 
 def default_params(config: Config | None = None, env=None) -> Params:

@@ -160,9 +160,8 @@ def test_any_other_gymnax_task_works_without_task_code():
     assert np.all((r.payoff >= 0) & (r.payoff <= 1))
 
 
-def test_continuous_actions_and_bad_names_are_refused():
-    with pytest.raises(ValueError, match="Box actions"):
-        fqjax.make_env("Pendulum-v1")
+def test_bad_names_and_numbers_are_refused():
+    """(Continuous-action tasks have their own adapter: tests/test_gymnax_continuous.py.)"""
     with pytest.raises(ValueError, match="unknown env 'CartPole-v9'"):
         fqjax.make_env("CartPole-v9")
     env = fqjax.make_env("CartPole-v1")

@@ -16,6 +16,7 @@ import numpy as np
 
 from fqjax import files
 from fqjax.defaults import default_params
+from fqjax.env import actions
 from fqjax.env.registry import make_env, spec
 from fqjax.learner.rollout import jit_test_run
 from fqjax.population.evaluate import evaluate, warm_evaluate
@@ -266,7 +267,8 @@ def _write_run(out, result, env, figures, summary, test_pay, test_suc, rep):
     save_fcs(out / "fcs.json", result, rep)
     counts = rules.population_summary(result.best_fcs, config.num_actions)
     table = rules.rule_table(deploy.load(out / "fcs.json"))
-    files.write_csv(out / "rules_population.csv", ["rule", "if", *env.command_names],
+    names = actions.command_names(env, config)
+    files.write_csv(out / "rules_population.csv", ["rule", "if", *names],
                     [[m, f'"{table[m]["if"]}"', *counts[m].tolist()] for m in range(len(counts))])
     return ["blocks.csv", "trials.csv", "summary.json", "result.npz", "test.npz", "fcs.json",
             "rules_population.csv"]

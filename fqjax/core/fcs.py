@@ -56,6 +56,18 @@ def blend(phi, winners_onehot, v, w):
     return jnp.sum(weights * v, axis=0), jnp.sum(weights * w, axis=0)
 
 
+def mix_points(weights, points):
+    """``f32[dims, B...]``: the action ``sum_k weights_k points_k`` of command points
+    ``points`` (K tuples of ``dims`` numbers, static: ``Config.actions``) mixed by
+    ``weights f32[K, B...]``. With ``weights = blend_weights(phi, onehot)`` it is FQL's
+    continuous output, ``sum_m phi_m a(w_m)`` (the phi-weighted mean of the winners'
+    points, as ``phi`` sums to 1); with a one-hot it is the chosen command's point
+    (exactly: the other terms are zeros)."""
+    p = jnp.asarray(points, jnp.float32)                     # f32[K, dims]
+    p = p.reshape(p.shape + (1,) * (weights.ndim - 1))
+    return jnp.sum(weights[:, None] * p, axis=0)
+
+
 def q_value(phi, q_winner):
     """Eq. (3): ``Q(s) = sum_m phi_m(s) q_m^{w_m}``; ``q_winner`` f32[rules]."""
     return jnp.sum(phi * q_winner, axis=0)

@@ -2,7 +2,8 @@
 environments by name.
 
 Modules: :mod:`~fqjax.env.protocol` (``Environment``, ``check_env``,
-``check_fits``), :mod:`~fqjax.env.calls` (an env's functions on learner-last
+``check_fits``), :mod:`~fqjax.env.actions` (continuous action spaces and the
+commands' points in them), :mod:`~fqjax.env.calls` (an env's functions on learner-last
 batches), :mod:`~fqjax.env.registry` (``make_env``, ``register_env``, ``resolve``,
 ``spec``), :mod:`~fqjax.env.partitions` (fuzzy partitions from an env's ranges),
 :mod:`~fqjax.env.derived` (the ``optimistic`` mode's settings from an env's facts),

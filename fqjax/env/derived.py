@@ -68,11 +68,23 @@ Q_MAX_FLOOR = 100.0
 FAILS_FAST = 0.25               # random play fails fast: median episode < T / 4 steps ...
 FAILING_QUANTILES = (0.25, 0.75)  # ... then an unbounded input spans the probe's middle half
 
+LEVELS = 3                      # command levels per continuous action dimension
+
 #: The learner numbers the rules set (the rest keep Params' defaults).
 DERIVED = ("alpha", "gamma", "lambda_", "epsilon", "q_init", "q_max")
 
 
-def derived_sets(env, trials: int) -> tuple[int, ...]:
+def derived_levels(env) -> tuple[int, ...]:
+    """Command levels per action dimension of an env with continuous actions:
+    ``LEVELS`` evenly spaced values from each dimension's low bound to its high one
+    (:func:`fqjax.env.actions.level_points` makes them the commands' points). An odd
+    count, so that the middle of the range (no thrust, no torque on a symmetric
+    range) is a command of its own; the blend of neighbouring rules' picks fills in
+    between (docs/defaults_study/README.md, "Continuous actions")."""
+    return (LEVELS,) * len(env.action_names)
+
+
+def derived_sets(env, trials: int, num_commands: int | None = None) -> tuple[int, ...]:
     """Sets per input for ``env`` over a budget of ``trials`` trials: the grid whose
     rule x command pairs come closest to ``0.4 trials``, the same count on every
     input, within [2, 6] (an even count where the env has at most 2 inputs: a set
@@ -89,8 +101,10 @@ def derived_sets(env, trials: int) -> tuple[int, ...]:
     proposal: ``fqjax.default_config`` trains a small population at it and at
     :func:`coarser_sets` and keeps the better (:mod:`fqjax.studies.resolution`);
     ``fqjax.defaults.derived_config`` (what ``fqjax.default_config(..., pilot=False)``
-    gives) stops at this rule."""
-    d, k = len(env.obs_names), len(env.command_names)
+    gives) stops at this rule. ``num_commands``: K where the env has no command names
+    (continuous actions: the number of command points)."""
+    d = len(env.obs_names)
+    k = len(env.command_names) if num_commands is None else num_commands
     m = (PAIRS_PER_TRIAL * trials / k) ** (1.0 / d)
     n = 2 * max(1, round(m / 2)) if d <= EVEN_SETS_MAX_INPUTS else round(m)
     n = max(SETS_RANGE[0], min(SETS_RANGE[1], n))

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fqjax.config import MAX_RULES
+from fqjax.env import actions
 
 #: Episodes of random commands behind the range of an unbounded input.
 PROBE_EPISODES = 64
@@ -37,8 +38,8 @@ PROBE_QUANTILES = (0.025, 0.975)
 
 
 def probe_episodes(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=None):
-    """``episodes`` episodes of uniformly random commands from the env's random starts
-    (key ``seed``), as read-only NumPy arrays: (first observations ``f32[E, inputs]``,
+    """``episodes`` episodes of uniformly random commands (for continuous actions: points
+    uniform within the bounds) from the env's random starts (key ``seed``), as read-only NumPy arrays: (first observations ``f32[E, inputs]``,
     observations after each step ``f32[E, T, inputs]``, rewards ``f32[E, T]``,
     terminal ``bool[E, T]``, and ``ended bool[E, T]``: the episode had already ended
     before step t). Kept per env object and numbers: a sweep asks for every
@@ -58,8 +59,19 @@ def probe_episodes(env, episodes: int = PROBE_EPISODES, seed: int = 0, params=No
 _PROBES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
+def _random_command(env, params):
+    """A function of a key giving a uniformly random command: an index of
+    ``env.command_names``, or for an env with continuous actions a point drawn
+    uniformly within ``env.action_bounds``."""
+    if not actions.is_continuous(env):
+        k = len(env.command_names)
+        return lambda key: jax.random.randint(key, (), 0, k)
+    lo, hi = (np.asarray(b, np.float32) for b in zip(*actions.action_bounds(env, params)))
+    return lambda key: jax.random.uniform(key, lo.shape, jnp.float32, lo, hi)
+
+
 def _probe(env, episodes, seed, params):
-    k = len(env.command_names)
+    command = _random_command(env, params)
     n_noise = getattr(env, "noise_size", 0)
     n_reset = getattr(env, "reset_noise_size", 0)
 
@@ -71,7 +83,7 @@ def _probe(env, episodes, seed, params):
         def body(carry, key_t):
             state, done = carry
             k_a, k_step = jax.random.split(key_t)
-            a = jax.random.randint(k_a, (), 0, k)
+            a = command(k_a)
             s2, obs, reward, terminal = env.step(state, a, k_step,
                                                  jax.random.normal(k_step, (n_noise,)), params)
             s2 = jax.tree.map(lambda o, n: jnp.where(done, o, n), state, s2)

@@ -26,10 +26,14 @@ from __future__ import annotations
 
 from typing import Any, Protocol, Sequence, runtime_checkable
 
+from fqjax.env import actions
+
 #: Members an environment must have (the protocol below); checked by check_env.
 REQUIRED = ("name", "obs_names", "command_names", "max_steps", "params", "obs_bounds",
             "check_params", "random_start", "test_start", "num_test_starts", "reset", "step",
             "payoff", "success")
+#: What an env with continuous actions has in place of ``command_names``.
+CONTINUOUS = ("action_names", "action_bounds")
 
 
 @runtime_checkable
@@ -41,6 +45,11 @@ class Environment(Protocol):
       obs_names: names of the observation's inputs; the observation is
         ``f32[len(obs_names)]`` and the FCS has one fuzzy partition per input.
       command_names: names of the discrete commands; a command is an index into it.
+        An env with continuous actions has instead ``action_names`` (one name per
+        action dimension) and ``action_bounds(params) -> ((low, high), ...)`` (finite,
+        per dimension); its ``step`` takes an action ``f32[dims]``, and the
+        learner's commands are points of that space (``Config.actions``,
+        :mod:`fqjax.env.actions`).
       max_steps: the trial length in steps (static). Reaching it is a time-limit
         *truncation*: SARSA bootstraps there; only ``terminal`` ends without one.
       params: the default numeric params (a pytree; each leaf a number or bool).
@@ -78,7 +87,8 @@ class Environment(Protocol):
         test (``index`` a traced int; ``key`` for envs whose test starts are random).
       reset(start, key, noise, params) -> (state, obs f32[inputs]).
       step(state, command, key, noise, params) -> (state, obs, reward f32[],
-        terminal bool[]): one control step on command index ``command`` (i32[]).
+        terminal bool[]): one control step on command index ``command`` (i32[]), or
+        on the action ``f32[dims]`` for an env with continuous actions.
       payoff(state, params) -> f32[] in [0, 1]: the trial's normalised payoff,
         from its final state (1 = the best possible trial).
       success(state, params) -> bool[]: the trial achieved the task.
@@ -113,12 +123,15 @@ class Environment(Protocol):
 def check_env(env) -> None:
     """Checks that ``env`` has the protocol's members, with an error naming the first
     one missing or malformed (host-side, before anything compiles)."""
-    missing = [m for m in REQUIRED if not hasattr(env, m)]
+    continuous = hasattr(env, "action_bounds")
+    required = [m for m in REQUIRED if m != "command_names"] + list(CONTINUOUS) \
+        if continuous else REQUIRED
+    missing = [m for m in required if not hasattr(env, m)]
     if missing:
         raise TypeError(f"env {type(env).__name__} lacks {missing}: an fqjax environment "
                         "needs the members of fqjax.env.Environment (README, 'Writing an "
                         "environment')")
-    for attr in ("obs_names", "command_names"):
+    for attr in ("obs_names", "action_names" if continuous else "command_names"):
         names = tuple(getattr(env, attr))
         if not names or not all(isinstance(n, str) and n for n in names):
             raise ValueError(f"env.{attr} must be a non-empty sequence of names, got {names!r}")
@@ -139,7 +152,8 @@ def check_fits(env, config) -> None:
     """The env fits ``config`` (a :class:`fqjax.Config`): inputs, commands, start
     schedule, blend (host-side, before anything compiles)."""
     check_env(env)
-    if len(env.command_names) != config.num_actions:
+    actions.check_points(env, config)
+    if not actions.is_continuous(env) and len(env.command_names) != config.num_actions:
         raise ValueError(f"the env has {len(env.command_names)} commands "
                          f"{tuple(env.command_names)}, but Config.num_actions = "
                          f"{config.num_actions} (fqjax.default_config(env) sets it)")
@@ -147,7 +161,8 @@ def check_fits(env, config) -> None:
         raise ValueError(f"the env has {len(env.obs_names)} inputs {tuple(env.obs_names)}, "
                          f"but Config.centers has {config.num_inputs} rows "
                          "(fqjax.default_config(env) builds its partitions)")
-    if config.inference == "blend" and not hasattr(env, "step_blend"):
+    if config.inference == "blend" and not (hasattr(env, "step_blend")
+                                            or actions.is_continuous(env)):
         raise ValueError(f"Config.inference='blend' needs env.step_blend (a step on a mix of "
                          f"commands); {type(env).__name__} has none")
     own = getattr(env, "start", None)

@@ -32,8 +32,10 @@ def register_env(name: str, factory) -> None:
 
 def make_env(name: str, **kwargs):
     """An environment by name: ``"chase_ball"`` (the paper's task, ``fqjax_envs.ChaseBall``),
-    any gymnax id with discrete actions (``"CartPole-v1"``, ``"MountainCar-v0"``,
-    ``"Acrobot-v1"``, ...) through ``fqjax_envs.GymnaxEnv``, a name given to
+    any gymnax id: with discrete actions (``"CartPole-v1"``, ``"MountainCar-v0"``,
+    ``"Acrobot-v1"``, ...) through ``fqjax_envs.GymnaxEnv``, with continuous ones
+    (``"Pendulum-v1"``, ``"MountainCarContinuous-v0"``) through
+    ``fqjax_envs.GymnaxContinuousEnv``, a name given to
     :func:`register_env`, or ``"package.module:Factory"``. ``kwargs`` go to the
     env's constructor (e.g. ``max_steps``)."""
     if not isinstance(name, str) or not name:
@@ -61,8 +63,8 @@ def make_env(name: str, **kwargs):
         raise ValueError(f"unknown env {name!r}; known: {list(BUILTIN)}, "
                          f"{sorted(_REGISTRY)} (fqjax.register_env), 'module:Factory', and "
                          f"gymnax's {sorted(gymnax.registered_envs)}")
-    from fqjax_envs.gymnax_env import GymnaxEnv
-    return GymnaxEnv(name, **kwargs)
+    from fqjax_envs.gymnax_env import make_gymnax
+    return make_gymnax(name, **kwargs)
 
 
 def _checked(env):

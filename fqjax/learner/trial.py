@@ -74,16 +74,25 @@ class Context(NamedTuple):
 
 def act(phi, winners, onehot, env, env_state, env_params, key, noise, config):
     """The FCS's command in s_t (the fuzzy vote, or max / blend) and the env's answer
-    (state, obs, reward, terminal); ``key`` and ``noise`` are the step's."""
+    (state, obs, reward, terminal); ``key`` and ``noise`` are the step's. With
+    continuous actions (``config.actions``) the env steps on the command's point, or
+    on the blend of the winners' points (:func:`fqjax.core.fcs.mix_points`)."""
     batch_ndim = phi.ndim - 1
     if config.inference == "blend":
         weights = fcs.blend_weights(phi, onehot)
+        none = jnp.full(phi.shape[1:], -1, jnp.int32)
+        if config.actions is not None:
+            action = fcs.mix_points(weights, config.actions)
+            return none, calls.step(env, env_state, action, key, noise, env_params, batch_ndim)
         out = calls.step_blend(env, env_state, weights, key, noise, env_params, batch_ndim)
-        return jnp.full(phi.shape[1:], -1, jnp.int32), out
+        return none, out
     if config.inference == "max":
         a = fcs.max_rule(phi, winners)
     else:
         a = fcs.vote(phi, onehot)
+    if config.actions is not None:
+        action = fcs.mix_points(fcs.one_hot(a[None], config.num_actions)[0], config.actions)
+        return a, calls.step(env, env_state, action, key, noise, env_params, batch_ndim)
     return a, calls.step(env, env_state, a, key, noise, env_params, batch_ndim)
 
 

@@ -4,12 +4,14 @@ A portable FCS file (JSON, :data:`FORMAT` version :data:`VERSION`) holds the
 fuzzy partitions with the env's input names and set labels, the rule grid, the
 env's command names, the winners and each individual's q, Delta q, fitness, how
 often each rule fired, the config and the learner's params it came from, and
-the environment it was trained on (its ``make_env`` spec and numbers). ``load``
+the environment it was trained on (its ``make_env`` spec and numbers; for an env with
+continuous actions the commands' points are ``config["actions"]``). ``load``
 checks the version, the keys and every shape, and fails with
 :class:`FCSFileError` naming what is wrong; version 1 files (chase-ball, before
 environments had names) still load. :class:`Controller` maps observations
-(``f32[inputs]``, in the env's units) to command indices exactly as the trained
-FCS does in JAX (``fqjax.core.fuzzy`` + ``fqjax.core.fcs``; tested on random
+(``f32[inputs]``, in the env's units) to command indices, or to continuous actions
+(``Controller.action``: the blend of the winners' points), as the trained FCS does in
+JAX (``fqjax.core.fuzzy`` + ``fqjax.core.fcs``; tested on random
 observations).
 """
 from __future__ import annotations
@@ -96,6 +98,7 @@ class FCS:
     labels: list = None    # per input, its sets' labels
     env: dict = None       # {"spec": make_env arguments, "params": the env's numbers}
     params: dict = None    # the learner's numeric params (alpha, ..., xcs_eps)
+    action_names: list = None  # continuous actions: the env's action dimensions
 
     @property
     def num_rules(self) -> int:
@@ -104,6 +107,13 @@ class FCS:
     @property
     def num_actions(self) -> int:
         return len(self.commands)
+
+    @property
+    def actions(self):
+        """``f32[K, dims]``: the commands' points of a continuous-action FCS
+        (``config["actions"]``), else None."""
+        points = self.config.get("actions")
+        return None if points is None else np.asarray(points, F32)
 
 
 class Controller:
@@ -136,8 +146,9 @@ class Controller:
     def command(self, obs):
         """Command index (i32) per observation, by the FCS's inference mode."""
         if self.fcs.inference == "blend":
-            raise ValueError("a 'blend' FCS outputs a blended (v, w) velocity, not a "
-                             "command index; use firing_strengths and the winners' velocities")
+            raise ValueError("a 'blend' FCS outputs a mix of its winners' commands, not a "
+                             "command index; use action(obs) (continuous actions) or "
+                             "blend_weights(obs) and the commands' own values")
         single = np.asarray(obs).ndim == 1
         phi = self.firing_strengths(obs)                         # [rules, B]
         if self.fcs.inference == "max":
@@ -147,6 +158,32 @@ class Controller:
             a = np.argmax(votes, axis=0)
         a = a.astype(np.int32)
         return int(a[0]) if single else a
+
+
+    def blend_weights(self, obs):
+        """``f32[K]`` (or ``f32[B, K]``): each command's share of a blended output,
+        ``sum_m phi_m [w_m = k]`` (``fqjax.core.fcs.blend_weights``)."""
+        single = np.asarray(obs).ndim == 1
+        phi = self.firing_strengths(obs)                         # [rules, B]
+        w = (phi[:, None, :] * self.onehot[:, :, None]).sum(axis=0).T.astype(F32)
+        return w[0] if single else w
+
+    def action(self, obs):
+        """The continuous action ``f32[dims]`` (or ``f32[B, dims]``) of an FCS over
+        command points (``config["actions"]``): the blend ``sum_m phi_m a_{w_m}``, or
+        the voted (max) command's point (``fqjax.core.fcs.mix_points``)."""
+        points = self.fcs.actions
+        if points is None:
+            raise ValueError("this FCS chooses among discrete commands "
+                             f"{tuple(self.fcs.commands)}: use command(obs)")
+        single = np.asarray(obs).ndim == 1
+        if self.fcs.inference == "blend":
+            w = np.atleast_2d(self.blend_weights(obs))
+        else:
+            a = np.atleast_1d(self.command(obs))
+            w = (a[:, None] == np.arange(self.fcs.num_actions)[None]).astype(F32)
+        u = (w[:, :, None] * points[None]).sum(axis=1).astype(F32)
+        return u[0] if single else u
 
 
 def _require(cond, msg):
@@ -255,6 +292,18 @@ def _rule_arrays(rules, m: int, k: int) -> dict:
     return arrays
 
 
+def _check_points(points, k: int):
+    """config.actions (continuous actions): None, or k points of one length, finite."""
+    if points is None:
+        return
+    _require(isinstance(points, (list, tuple)) and len(points) == k and all(
+        isinstance(p, (list, tuple)) and p and len(p) == len(points[0]) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            for v in p) for p in points),
+        f"FCS file: config.actions must list {k} points (one per command) of finite "
+        f"numbers, got {points!r}")
+
+
 def from_dict(d) -> FCS:
     """Checks and converts the JSON content of an FCS file."""
     version = _check_head(d)
@@ -270,11 +319,17 @@ def from_dict(d) -> FCS:
     _require(inference in ("vote", "max", "blend"),
              f"FCS file: config.inference {inference!r} is unknown")
     inputs, commands, labels, env, params = _names_and_env(d, parts, version, centers)
+    _check_points(d["config"].get("actions"), len(commands))
+    action_names = d.get("action_names")
+    if action_names is not None:
+        action_names = _names(action_names, "action_names",
+                              len(d["config"]["actions"][0]) if d["config"].get("actions")
+                              else None)
     arrays = _rule_arrays(d["rules"], int(np.prod([len(c) for c in centers])), len(commands))
     return FCS(centers=centers, membership=membership, tnorm=tnorm, inference=inference,
                plateau=float(parts.get("plateau", 0.2)), config=d["config"],
                meta=d.get("meta", {}), inputs=inputs, commands=commands, labels=labels,
-               env=env, params=params, **arrays)
+               env=env, params=params, action_names=action_names, **arrays)
 
 
 def load(path) -> FCS:
@@ -293,9 +348,10 @@ def load(path) -> FCS:
 
 def to_dict(centers, membership, tnorm, plateau, config: dict, winners, q, dq, fitness,
             fired, meta=None, *, inputs=INPUTS, commands=COMMANDS, labels=None, env=None,
-            params=None) -> dict:
+            params=None, action_names=None) -> dict:
     """The content of a version-2 FCS file (see the module docstring); the names
-    default to chase-ball's."""
+    default to chase-ball's; ``action_names`` (continuous actions: the env's action
+    dimensions) is written where given."""
     if labels is None:
         labels = [set_labels(len(c), i, LABELS if tuple(inputs) == INPUTS else None)
                   for i, c in enumerate(centers)]
@@ -311,6 +367,7 @@ def to_dict(centers, membership, tnorm, plateau, config: dict, winners, q, dq, f
                   "fitness": np.asarray(fitness, np.float64).tolist(),
                   "fired": np.asarray(fired).astype(int).tolist()},
         "config": config, "env": env or {}, "params": params or {}, "meta": meta or {},
+        **({} if action_names is None else {"action_names": list(action_names)}),
     }
 
 

@@ -89,70 +89,119 @@ def to_fll(fcs: deploy.FCS, name: str = "fqjax_fcs") -> str:
     """The FCS in the fuzzylite language (FLL), for pyfuzzylite / fuzzylite.
 
     Inputs keep our partitions (``lock-range`` clamps inputs to the outer centres,
-    which is our shoulders); one output variable per command, a zero-order
-    Takagi-Sugeno system (``Constant 1`` consequents, ``WeightedSum``), so each
-    output is the summed strength of the rules whose winner is that command and
-    the argmax of the outputs (ties to the first) is our fuzzy vote. Supports the
-    ``triangle`` and ``trapezoid`` shapes with the ``vote`` inference.
+    which is our shoulders). A ``vote`` FCS: one output variable per command, a
+    zero-order Takagi-Sugeno system (``Constant 1`` consequents, ``WeightedSum``), so
+    each output is the summed strength of the rules whose winner is that command and
+    the argmax of the outputs (ties to the first) is our fuzzy vote. A ``blend`` FCS
+    over continuous actions (``config["actions"]``): one output variable per action
+    dimension, a zero-order Takagi-Sugeno system with one ``Constant`` term per
+    command (its point's value) and the ``WeightedAverage`` defuzzifier, so each
+    output is ``sum_m delta_m a_{w_m} / sum_m delta_m``, our blend (docs/design.md,
+    "Continuous actions"). Supports the ``triangle`` and ``trapezoid`` shapes.
     """
     if fcs.membership not in ("triangle", "trapezoid"):
         raise ValueError(f"FLL export supports triangle and trapezoid sets, not {fcs.membership!r}")
-    if fcs.inference != "vote":
-        raise ValueError(f"FLL export supports inference='vote', not {fcs.inference!r}")
-    p = fcs.plateau if fcs.membership == "trapezoid" else 0.0
-    num = lambda v: f"{float(v):.9g}"  # noqa: E731
+    blend = fcs.inference == "blend" and fcs.actions is not None
+    if fcs.inference != "vote" and not blend:
+        raise ValueError(f"FLL export supports inference='vote', and 'blend' over continuous "
+                         f"actions, not {fcs.inference!r}")
+    ident = _fll_names(fcs, commands=not blend)
+    kind = "blend of the winners' actions" if blend else "fuzzy vote"
     lines = [f"Engine: {name}",
-             "description: exported by fqjax: ABFQL fuzzy classifier system (fuzzy vote)"]
-    ident = _fll_names(fcs)
+             f"description: exported by fqjax: ABFQL fuzzy classifier system ({kind})"]
+    lines += _fll_inputs(fcs, ident)
+    if blend:
+        outputs = _fll_blend_outputs(fcs)
+        for block in outputs.values():
+            lines += block
+        then = [" and ".join(f"{var} is c{int(w)}" for var in outputs) for w in fcs.winners]
+    else:
+        outputs = [ident[cmd] for cmd in fcs.commands]
+        for var in outputs:
+            lines += [f"OutputVariable: {var}", "  enabled: true", "  range: 0.000 1.000",
+                      "  lock-range: false", "  aggregation: none",
+                      "  defuzzifier: WeightedSum TakagiSugeno", "  default: 0.000",
+                      "  lock-previous: false", "  term: yes Constant 1.000"]
+        then = [f"{ident[fcs.commands[int(w)]]} is yes" for w in fcs.winners]
+    conj = "AlgebraicProduct" if fcs.tnorm == "product" else "Minimum"
+    lines += ["RuleBlock: rules", "  enabled: true", f"  conjunction: {conj}",
+              "  disjunction: none", "  implication: none", "  activation: General"]
+    for m, cond in enumerate(_fll_conditions(fcs, ident)):
+        lines.append(f"  rule: if {cond} then {then[m]}")
+    return "\n".join(lines) + "\n"
+
+
+def _num(v) -> str:
+    return f"{float(v):.9g}"
+
+
+def _fll_inputs(fcs: deploy.FCS, ident: dict) -> list[str]:
+    """The FLL input variables: our partitions as Ramp / Triangle / Trapezoid terms."""
+    p = fcs.plateau if fcs.membership == "trapezoid" else 0.0
+    lines = []
     for i, (var, c) in enumerate(zip(fcs.inputs, fcs.centers)):
-        var = ident[var]
         labels = [ident[x] for x in fcs.labels[i]]
-        lines += [f"InputVariable: {var}", "  enabled: true",
-                  f"  range: {num(c[0])} {num(c[-1])}", "  lock-range: true"]
+        lines += [f"InputVariable: {ident[var]}", "  enabled: true",
+                  f"  range: {_num(c[0])} {_num(c[-1])}", "  lock-range: true"]
         for j, label in enumerate(labels):
             if j > 0:
                 a, b = c[j - 1] + p * (c[j] - c[j - 1]), c[j] - p * (c[j] - c[j - 1])
             if j < len(c) - 1:
                 cc, d = c[j] + p * (c[j + 1] - c[j]), c[j + 1] - p * (c[j + 1] - c[j])
             if j == 0:
-                term = f"Ramp {num(d)} {num(cc)}"
+                term = f"Ramp {_num(d)} {_num(cc)}"
             elif j == len(c) - 1:
-                term = f"Ramp {num(a)} {num(b)}"
+                term = f"Ramp {_num(a)} {_num(b)}"
             elif p == 0.0:
-                term = f"Triangle {num(a)} {num(c[j])} {num(d)}"
+                term = f"Triangle {_num(a)} {_num(c[j])} {_num(d)}"
             else:
-                term = f"Trapezoid {num(a)} {num(b)} {num(cc)} {num(d)}"
+                term = f"Trapezoid {_num(a)} {_num(b)} {_num(cc)} {_num(d)}"
             lines.append(f"  term: {label} {term}")
-    for cmd in fcs.commands:
-        lines += [f"OutputVariable: {ident[cmd]}", "  enabled: true", "  range: 0.000 1.000",
-                  "  lock-range: false", "  aggregation: none",
-                  "  defuzzifier: WeightedSum TakagiSugeno", "  default: 0.000",
-                  "  lock-previous: false", "  term: yes Constant 1.000"]
-    conj = "AlgebraicProduct" if fcs.tnorm == "product" else "Minimum"
-    lines += ["RuleBlock: rules", "  enabled: true", f"  conjunction: {conj}",
-              "  disjunction: none", "  implication: none", "  activation: General"]
+    return lines
+
+
+def _fll_blend_outputs(fcs: deploy.FCS) -> dict:
+    """{output variable: its FLL lines}: one per action dimension, a Constant term
+    ``c{k}`` per command k (its point's value), WeightedAverage."""
+    points = fcs.actions
+    names = fcs.action_names or [f"action_{i}" for i in range(points.shape[1])]
+    out = {}
+    for i, var in enumerate(re.sub(r"\W", "_", n) for n in names):
+        lo, hi = float(points[:, i].min()), float(points[:, i].max())
+        out[var] = [f"OutputVariable: {var}", "  enabled: true",
+                    f"  range: {_num(lo)} {_num(hi)}", "  lock-range: false",
+                    "  aggregation: none", "  defuzzifier: WeightedAverage TakagiSugeno",
+                    "  default: nan", "  lock-previous: false",
+                    *(f"  term: c{k} Constant {_num(v)}" for k, v in enumerate(points[:, i]))]
+    return out
+
+
+def _fll_conditions(fcs: deploy.FCS, ident: dict) -> list[str]:
+    """Each rule's antecedent (the grid, row-major over the inputs)."""
     sizes = [len(c) for c in fcs.centers]
+    out = []
     for m in range(fcs.num_rules):
         idx, rest = [], m
         for n in reversed(sizes):
             idx.append(rest % n)
             rest //= n
-        cond = " and ".join(f"{ident[name]} is {ident[fcs.labels[i][j]]}"
-                            for i, (name, j) in enumerate(zip(fcs.inputs, idx[::-1])))
-        lines.append(f"  rule: if {cond} then {ident[fcs.commands[int(fcs.winners[m])]]} is yes")
-    return "\n".join(lines) + "\n"
+        out.append(" and ".join(f"{ident[name]} is {ident[fcs.labels[i][j]]}"
+                                for i, (name, j) in enumerate(zip(fcs.inputs, idx[::-1]))))
+    return out
 
 
-def _fll_names(fcs: deploy.FCS) -> dict:
-    """FLL identifiers (letters, digits, _) for the FCS's input, label and command
-    names; refuses names that would collide once made identifiers."""
+def _fll_names(fcs: deploy.FCS, commands: bool = True) -> dict:
+    """FLL identifiers (letters, digits, _) for the FCS's input, label and (with
+    ``commands``) command names; refuses names that would collide once made
+    identifiers."""
     out = {}
-    for name in [*fcs.inputs, *(x for lab in fcs.labels for x in lab), *fcs.commands]:
+    names = [*fcs.inputs, *(x for lab in fcs.labels for x in lab)]
+    for name in names + (list(fcs.commands) if commands else []):
         ident = re.sub(r"\W", "_", name)
         if not re.match(r"[A-Za-z_]", ident):
             ident = "_" + ident
         out[name] = ident
-    for group in (fcs.inputs, fcs.commands):
+    for group in (fcs.inputs, fcs.commands) if commands else (fcs.inputs,):
         idents = [out[n] for n in group]
         if len(set(idents)) != len(idents):
             raise ValueError(f"FLL export: names {group} collide as identifiers {idents}")

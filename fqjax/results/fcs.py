@@ -10,6 +10,7 @@ import jax
 import numpy as np
 
 from fqjax.config import env_leaves
+from fqjax.env import actions
 from fqjax.env.registry import resolve, spec
 from fqjax.portable import deploy
 
@@ -38,8 +39,9 @@ def fcs_dict(result, i: int) -> dict:
         fitness=result.state.fitness[i], fired=result.state.fired[i],
         meta={"learner_id": int(result.learner_ids[i]), "key": np.asarray(result.key).tolist(),
               "best_payoff": float(result.best_payoff[i])},
-        inputs=list(env.obs_names), commands=list(env.command_names), labels=labels,
-        env={"spec": spec(env), "params": env_numbers}, params=learner)
+        inputs=list(env.obs_names), commands=list(actions.command_names(env, c)), labels=labels,
+        env={"spec": spec(env), "params": env_numbers}, params=learner,
+        action_names=list(env.action_names) if actions.is_continuous(env) else None)
 
 
 def save_fcs(path, result, i: int):
