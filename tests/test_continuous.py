@@ -135,3 +135,26 @@ def test_a_continuous_fcs_file_records_its_points(dock, blended, tmp_path):
     bad = dict(bad, config=dict(bad["config"], actions=[[0.0]]))
     with pytest.raises(deploy.FCSFileError, match="config.actions"):
         deploy.from_dict(bad)
+
+
+def _passes(env, seed, n):
+    config = fqjax.default_config(env, selection="optimistic")
+    _, success = fqjax.evaluate(fqjax.train(seed, config, None, n, env))
+    return success.all(axis=1)
+
+
+def test_dock_learns_at_its_defaults_with_the_blend(dock):
+    """Fine actuation at the defaults (a cost every step, no early end, success = held
+    within 0.05 of the set-point): most of 128 learners pass from every test start
+    (93.8% of 1000 on a fresh seed, docs/continuous.md); stepping on the voted command's
+    point instead, none does (0 of 256)."""
+    assert _passes(dock, 11, 128).mean() >= 0.8
+
+
+@pytest.mark.slow
+def test_dock_headline_reproduces(dock):
+    """docs/continuous.md: Dock at its defaults, 1000 learners, seed 2027: 93.8%
+    [92.1, 95.1] pass from all 4 test starts (lower bound checked)."""
+    from fqjax.studies import stats
+    passed = int(_passes(dock, 2027, 1000).sum())
+    assert stats.wilson_ci(passed, 1000)[1] >= 0.90, passed

@@ -95,3 +95,27 @@ def test_a_continuous_gymnax_task_trains_and_saves_its_fcs(tmp_path):
     ctrl = deploy.Controller(deploy.load(tmp_path / "fcs.json"))
     u = ctrl.action(np.array([1.0, 0.0, 0.5], np.float32))
     assert u.shape == (1,) and -2.0 <= u[0] <= 2.0
+
+
+def test_an_unseen_bonus_sets_the_optimism():
+    """MountainCarContinuous-v0: random forces never reach the flag's +100, so q_init is
+    one step of it (not the ~0 that the probe's returns give); the tasks whose top
+    reward random play sees keep min(U, V)."""
+    from fqjax.env.derived import derived_numbers, unseen_bonus
+    assert derived_numbers(fqjax.make_env("MountainCarContinuous-v0"))["q_init"] == 100.0
+    assert derived_numbers(fqjax.make_env("Pendulum-v1"))["q_init"] == -0.0331
+    assert unseen_bonus(-0.1, 100.0, np.array([-0.05, 0.0]))
+    assert not unseen_bonus(-0.1, 100.0, np.array([-0.05, 99.0]))
+    assert not unseen_bonus(-1.0, 0.0, np.array([-1.0]))        # r_hi <= 0: no bonus
+
+
+@pytest.mark.slow
+def test_mountain_car_continuous_headline_reproduces():
+    """docs/continuous.md: ``fqjax train --env MountainCarContinuous-v0 --selection
+    optimistic --learners 1000 --seed 2027``: 98.7% [97.8, 99.2] reach the flag from all
+    10 test starts (~40 s on 2 cores; lower bound checked)."""
+    from fqjax.studies import stats
+    env = fqjax.make_env("MountainCarContinuous-v0")
+    config = fqjax.default_config(env, selection="optimistic")
+    _, success = fqjax.evaluate(fqjax.train(2027, config, None, 1000, env))
+    assert stats.wilson_ci(int(success.all(axis=1).sum()), 1000)[1] >= 0.95

@@ -29,6 +29,12 @@ def _train_parser(sub):
                    help="fuzzy sets per input, one count for every input or one per input, "
                         "e.g. --sets 4 or --sets 4,6 (default: the env's own partitions; for "
                         "optimistic the count derived from the inputs, commands and trials)")
+    t.add_argument("--inference", choices=("vote", "max", "blend"), default=None,
+                   help="how the rules' picks make the command (default: vote; blend for an "
+                        "env with continuous actions: the mix of the picks)")
+    t.add_argument("--levels", default=None, metavar="N[,N...]",
+                   help="an env with continuous actions: command levels per action "
+                        "dimension, spread over its bounds (default 3)")
     t.add_argument("--stepping", choices=("lockstep", "lanes"), default="lockstep",
                    help="lockstep (default): a chunk's learners run each trial together; "
                         "lanes: learners never wait for each other (faster where trials "

@@ -104,6 +104,9 @@ def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
     angle = [name.endswith("angle") for name in fcs.inputs]
     span = lambda i: input_span(fcs, i)  # noqa: E731
 
+    if fcs.inference == "blend" and fcs.actions is not None:
+        _blend_map(path, fcs, ctrl, title)
+        return
     if len(c) == 1:
         xs = np.linspace(*span(0), 400)
         cmd = ctrl.command(xs[:, None].astype(np.float32))
@@ -140,6 +143,31 @@ def policy_map(path, fcs, title: str = "learned policy", panels: int = 3):
     fig.legend(handles, fcs.commands, loc="lower center", ncol=min(k, 6), fontsize=7)
     fig.suptitle(title)
     fig.subplots_adjust(bottom=0.25)
+    save(fig, path)
+    plt.close(fig)
+
+
+def _blend_map(path, fcs, ctrl, title):
+    """A blended FCS over continuous actions: its first action over the plane of its
+    first two inputs (the rest at their middle centre), or along its one input."""
+    plt = pyplot()
+    c = [np.asarray(x, np.float64) for x in fcs.centers]
+    name = (fcs.action_names or ["action"])[0]
+    pts = fcs.actions[:, 0]
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    if len(c) == 1:
+        xs = np.linspace(*input_span(fcs, 0), 400)
+        ax.plot(xs, ctrl.action(xs[:, None].astype(np.float32))[:, 0])
+        ax.set(xlabel=fcs.inputs[0], ylabel=name, title=title)
+    else:
+        xx, yy = np.meshgrid(np.linspace(*input_span(fcs, 0), 161),
+                             np.linspace(*input_span(fcs, 1), 181))
+        cols = [xx.ravel(), yy.ravel()] + [np.full(xx.size, x[len(x) // 2]) for x in c[2:]]
+        u = ctrl.action(np.stack(cols, axis=1).astype(np.float32))[:, 0].reshape(xx.shape)
+        mesh = ax.pcolormesh(xx, yy, u, cmap="coolwarm", vmin=pts.min(), vmax=pts.max(),
+                             shading="auto")
+        fig.colorbar(mesh, ax=ax, label=name)
+        ax.set(xlabel=fcs.inputs[0], ylabel=fcs.inputs[1], title=title)
     save(fig, path)
     plt.close(fig)
 

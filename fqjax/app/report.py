@@ -76,9 +76,19 @@ def _fcs_view(result, i: int) -> dict:
     return view
 
 
+def _commands(fcs, ctrl, obs):
+    """The command per observation; for a blended FCS over continuous actions, the
+    command whose point is nearest to the blended action."""
+    if fcs.inference == "blend" and fcs.actions is not None:
+        u = ctrl.action(obs)
+        return np.argmin(((u[:, None, :] - fcs.actions[None]) ** 2).sum(axis=2), axis=1)
+    return ctrl.command(obs)
+
+
 def _policy_grid(fcs, ctrl, nx=48, ny=36):
     """The command over the plane of the first two inputs (the rest at their middle
-    centre; chase-ball: distance 0-200 cm x ball angle -90..90 deg)."""
+    centre; chase-ball: distance 0-200 cm x ball angle -90..90 deg; a blended
+    continuous FCS: the command nearest to its action)."""
     c = [np.asarray(x, np.float64) for x in fcs.centers]
 
     from fqjax.plotting import input_span
@@ -86,11 +96,11 @@ def _policy_grid(fcs, ctrl, nx=48, ny=36):
     if len(c) < 2:
         xs = np.linspace(*span(0), nx)
         return {"x": fcs.inputs[0], "y": "", "xr": list(span(0)), "yr": [0, 1],
-                "cells": [ctrl.command(xs[:, None].astype(np.float32)).tolist()]}
+                "cells": [_commands(fcs, ctrl, xs[:, None].astype(np.float32)).tolist()]}
     xs, ys = np.linspace(*span(0), nx), np.linspace(*span(1), ny)
     xx, yy = np.meshgrid(xs, ys)
     cols = [xx.ravel(), yy.ravel()] + [np.full(xx.size, x[len(x) // 2]) for x in c[2:]]
-    cmd = ctrl.command(np.stack(cols, axis=1).astype(np.float32)).reshape(ny, nx)
+    cmd = _commands(fcs, ctrl, np.stack(cols, axis=1).astype(np.float32)).reshape(ny, nx)
     return {"x": fcs.inputs[0], "y": fcs.inputs[1], "xr": list(span(0)), "yr": list(span(1)),
             "cells": cmd.tolist()}
 

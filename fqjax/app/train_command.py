@@ -53,14 +53,14 @@ def parse_set(items, params):
     return params
 
 
-def parse_sets(text):
-    """``--sets``: None, one count (``"4"``) or one per input (``"4,6"``)."""
+def parse_sets(text, flag: str = "--sets"):
+    """``--sets`` (or ``--levels``): None, one count (``"4"``) or one per input (``"4,6"``)."""
     if text is None:
         return None
     try:
         counts = tuple(int(n) for n in text.split(","))
     except ValueError:
-        raise ValueError(f"--sets: {text!r} is not a count or comma-separated counts "
+        raise ValueError(f"{flag}: {text!r} is not a count or comma-separated counts "
                          "(e.g. 4 or 4,6)") from None
     return counts[0] if len(counts) == 1 else counts
 
@@ -114,7 +114,14 @@ def _setup(args):
     sets = parse_sets(args.sets)
     kw = dict(selection=args.selection, blocks=args.blocks,
               trials_per_block=args.trials_per_block,
-              **({} if args.best is None else {"best": args.best}))
+              **({} if args.best is None else {"best": args.best}),
+              **({} if args.inference is None else {"inference": args.inference}))
+    if args.levels is not None:
+        if not actions.is_continuous(env):
+            raise ValueError(f"--levels is for an env with continuous actions; {env.name} "
+                             f"has discrete commands")
+        kw["actions"] = actions.level_points(actions.action_bounds(env),
+                                             parse_sets(args.levels, "--levels"))
     config = default_config(env, sets, pilot=False, **kw)      # names a bad flag first
     params = default_params(config, env)                       # (they do not follow the grid)
     if args.no_camera:

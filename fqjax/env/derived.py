@@ -18,8 +18,9 @@ discount               ``H = clip(T / 4, 10, 25)``, ``gamma = 1 - 1/H``
 optimism               ``q_init = min(U, V)``: ``U = r_hi (1 - gamma^T) / (1 - gamma)``
                        if ``r_hi > 0`` else ``r_hi`` (the best discounted return the
                        reward range allows), ``V`` the largest discounted
-                       return-to-go of any state the probe visited; 3 significant
-                       digits
+                       return-to-go of any state the probe visited; where ``r_hi > 0``
+                       is a bonus the probe never came halfway to
+                       (:func:`unseen_bonus`), ``V = r_hi``; 3 significant digits
 q guard                ``q_max = max(100, 2 max(|r_lo|, |r_hi|) (1 - gamma^T) / (1 - gamma))``
 exploration            ``epsilon = 0``: optimism alone explores (each rule tries its
                        untried commands first)
@@ -80,7 +81,8 @@ def derived_levels(env) -> tuple[int, ...]:
     (:func:`fqjax.env.actions.level_points` makes them the commands' points). An odd
     count, so that the middle of the range (no thrust, no torque on a symmetric
     range) is a command of its own; the blend of neighbouring rules' picks fills in
-    between (docs/defaults_study/README.md, "Continuous actions")."""
+    between (docs/continuous.md: on Dock 3 levels pass for 93.4% of 256 learners, 5 for
+    80.5%, development seed 100)."""
     return (LEVELS,) * len(env.action_names)
 
 
@@ -194,10 +196,25 @@ def derived_numbers(env, params=None) -> dict[str, float]:
         r_lo, r_hi = float(seen.min()), float(seen.max())
     reach = (1.0 - gamma ** T) / (1.0 - gamma)          # sum_{t<T} gamma^t
     bound = r_hi * reach if r_hi > 0 else r_hi          # r_hi <= 0: at best one step of it
-    q_init = min(bound, best_return_to_go(rewards, live, gamma))
+    if unseen_bonus(r_lo, r_hi, rewards[live]):
+        q_init = min(bound, r_hi)                       # one step of the bonus
+    else:
+        q_init = min(bound, best_return_to_go(rewards, live, gamma))
     q_max = max(Q_MAX_FLOOR, Q_GUARD * max(abs(r_lo), abs(r_hi)) * reach)
     return {"alpha": ALPHA, "gamma": gamma, "lambda_": LAMBDA, "epsilon": 0.0,
             "q_init": _significant(q_init, 3), "q_max": _significant(q_max, 3)}
+
+
+def unseen_bonus(r_lo: float, r_hi: float, seen) -> bool:
+    """The top of the declared reward range is a bonus random play never reaches:
+    ``r_hi > 0`` and no probe step paid more than the middle of ``[r_lo, r_hi]``
+    (MountainCarContinuous-v0: +100 at the flag, which random forces never reach, and
+    at most -0.1 u^2 elsewhere). The probe's returns then show only the costs around
+    the start, and an optimism capped by them (``q_init`` about 0 there) is no
+    optimism at all: a learner that stands still earns as much. So ``q_init`` is one
+    step of the bonus, ``r_hi``, instead (docs/continuous.md: 0.8% -> 98.0% of 256
+    learners, development seed 100; 98.7% of 1000 on a fresh seed)."""
+    return r_hi > 0 and float(np.max(seen, initial=-np.inf)) <= 0.5 * (r_lo + r_hi)
 
 
 def best_return_to_go(rewards, live, gamma: float) -> float:
