@@ -13,7 +13,7 @@ def spec(env) -> dict:
 
 
 #: Names ``make_env`` knows besides any gymnax id (``gymnax.registered_envs``).
-BUILTIN = ("chase_ball",)
+BUILTIN = ("chase_ball", "inverted_pendulum")
 _REGISTRY: dict = {}
 
 
@@ -32,6 +32,7 @@ def register_env(name: str, factory) -> None:
 
 def make_env(name: str, **kwargs):
     """An environment by name: ``"chase_ball"`` (the paper's task, ``fqjax_envs.ChaseBall``),
+    ``"inverted_pendulum"`` (brax's, ``fqjax_envs.brax_control.BraxControlEnv``),
     any gymnax id: with discrete actions (``"CartPole-v1"``, ``"MountainCar-v0"``,
     ``"Acrobot-v1"``, ...) through ``fqjax_envs.GymnaxEnv``, with continuous ones
     (``"Pendulum-v1"``, ``"MountainCarContinuous-v0"``) through
@@ -43,6 +44,9 @@ def make_env(name: str, **kwargs):
     if name == "chase_ball":
         from fqjax_envs.chase_ball import ChaseBall
         return ChaseBall(**kwargs)
+    if name == "inverted_pendulum":
+        from fqjax_envs.brax_control import BraxControlEnv
+        return BraxControlEnv(name, **kwargs)
     if name in _REGISTRY:
         return _checked(_REGISTRY[name](**kwargs))
     if ":" in name:
