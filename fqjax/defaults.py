@@ -36,8 +36,10 @@ def derived_config(env=None, sets_per_input=None, **overrides) -> Config:
     """The :class:`Config` ``env``'s declared facts give, trained for nothing (``env``:
     an env object or a name for ``fqjax.make_env``, default chase-ball; what
     ``fqjax.default_config(..., pilot=False)`` gives): partitions from the env's
-    observation ranges (:mod:`fqjax.env.partitions`), one action per env command, and
-    the env's start schedule
+    observation ranges (:mod:`fqjax.env.partitions`), one action per env command (for an
+    env with continuous actions: 3 levels per action dimension over its bounds as the
+    commands' points, ``fqjax.env.derived.derived_levels``, and ``inference="blend"``),
+    and the env's start schedule
     (``env.start`` if set, else ``env.default_start``: chase-ball's ``"paper"``,
     the test poses in turn; ``"random"`` for an env that names neither).
 
@@ -67,7 +69,7 @@ def derived_config(env=None, sets_per_input=None, **overrides) -> Config:
         kw["best"] = derived_best(overrides.get("start", start))
     if "centers" not in overrides:
         if sets_per_input is None:
-            sets_per_input = _default_sets(env, overrides, optimistic)
+            sets_per_input = _default_sets(env, overrides, optimistic, kw["num_actions"])
         # optimistic: an unbounded input's range by the derived quantiles, asked for
         # lazily (a bad count is named before the probe runs)
         quantiles = (lambda: derived_quantiles(env)) if optimistic else PROBE_QUANTILES
@@ -78,8 +80,9 @@ def derived_config(env=None, sets_per_input=None, **overrides) -> Config:
     return Config(**kw)
 
 
-def _default_sets(env, overrides, optimistic):
-    """The sets per input :func:`derived_config` uses when none are given."""
+def _default_sets(env, overrides, optimistic, num_commands):
+    """The sets per input :func:`derived_config` uses when none are given (for an env
+    of ``num_commands`` commands)."""
     own = getattr(env, "default_centers", None)
     if own is not None:
         return tuple(len(c) for c in own)
@@ -89,11 +92,7 @@ def _default_sets(env, overrides, optimistic):
               * overrides.get("trials_per_block", _CONFIG_DEFAULTS["trials_per_block"]))
     if not isinstance(trials, int) or isinstance(trials, bool) or trials < 1:
         return 3                            # Config(...) names the bad blocks / trials
-    points = overrides.get("actions")
-    k = len(points) if points is not None else (
-        len(actions.level_points(actions.action_bounds(env), derived_levels(env)))
-        if actions.is_continuous(env) else None)
-    return derived_sets(env, trials, k)
+    return derived_sets(env, trials, num_commands)
 
 
 def default_params(config: Config | None = None, env=None) -> Params:

@@ -179,10 +179,9 @@ class Controller:
         single = np.asarray(obs).ndim == 1
         if self.fcs.inference == "blend":
             w = np.atleast_2d(self.blend_weights(obs))
+            u = (w[:, :, None] * points[None]).sum(axis=1).astype(F32)
         else:
-            a = np.atleast_1d(self.command(obs))
-            w = (a[:, None] == np.arange(self.fcs.num_actions)[None]).astype(F32)
-        u = (w[:, :, None] * points[None]).sum(axis=1).astype(F32)
+            u = points[np.atleast_1d(self.command(obs))]
         return u[0] if single else u
 
 
