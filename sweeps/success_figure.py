@@ -4,14 +4,15 @@ the JSONs the other scripts wrote; prints each method's steps and seconds to 90%
 
     python sweeps/success_figure.py --task CartPole-v1
 
-Reads (under ``--docs``, default docs/) ``gymnax_defaults/TASK_curve.json``
-(``sweeps/success_curve.py``), ``tile_sarsa/TASK.json`` (``sweeps/tile_sarsa.py
---test-every``) and ``gymnax_defaults/peers_TASK*.json`` (``sweeps/peers_gymnax.py``:
-each PPO or DQN point is its own training to that budget); draws
-``gymnax_defaults/TASK_vs_steps.png`` there (or at ``--out``). "To 90%": the first stop
-(fuzzy, tile) or the smallest budget (PPO, DQN) whose success is at least 0.9, with
-its steps per learner (seed) and the wall seconds of the run that reached it; the fuzzy
-learner's steps both without and with its re-test's.
+Reads (under ``--docs``, default docs/, in the folder ``--dir``, default
+``gymnax_defaults``; ``continuous`` for the continuous-action tasks)
+``DIR/TASK_curve.json`` (``sweeps/success_curve.py``), ``tile_sarsa/TASK.json``
+(``sweeps/tile_sarsa.py --test-every``) and ``DIR/peers_TASK*.json``
+(``sweeps/peers_gymnax.py``, ``sweeps/peers_continuous.py``: each peer's point is its
+own training to that budget); draws ``DIR/TASK_vs_steps.png`` there (or at ``--out``).
+"To 90%": the first stop (fuzzy, tile) or the smallest budget (peers) whose success is
+at least 0.9, with its steps per learner (seed) and the wall seconds of the run that
+reached it; the fuzzy learner's steps both without and with its re-test's.
 """
 from __future__ import annotations
 
@@ -24,11 +25,11 @@ import fqjax
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
 
-def series(task, docs=DOCS):
+def series(task, docs=DOCS, folder="gymnax_defaults"):
     """{label: [(steps per learner, success, (lo, hi), seconds of the run, count)]}."""
     out = {}
     docs = Path(docs)
-    d = docs / "gymnax_defaults"
+    d = docs / folder
     curve = d / f"{task}_curve.json"
     if curve.exists():
         c = json.loads(curve.read_text())
@@ -50,6 +51,8 @@ def series(task, docs=DOCS):
     peers = {}
     for f in sorted(d.glob(f"peers_{task}_*.json")):
         for r in json.loads(f.read_text()):
+            if r["algo"] == "fixed":
+                continue
             peers.setdefault(r["algo"], {})[r["steps_per_seed"]] = r
     for algo, rows in sorted(peers.items()):
         pts = [(float(s), r["test_all"], r["test_all_ci95"], r["train_s"], r["seeds"])
@@ -113,7 +116,10 @@ def parse_args(argv=None):
     ap.add_argument("--docs", default=str(DOCS), help="the folder the JSONs are read from")
     ap.add_argument("--out", default=None,
                     help="the figure (a .png path, or a folder for TASK_vs_steps.png; default "
-                         "DOCS/gymnax_defaults/)")
+                         "DOCS/DIR/)")
+    ap.add_argument("--dir", default="gymnax_defaults",
+                    help="the folder under --docs holding the task's JSONs (continuous: the "
+                         "continuous-action tasks)")
     ap.add_argument("--tiny", action="store_true",
                     help="the test's run (tests/test_sweeps.py): CartPole-v1 from docs/ (read "
                          "only); writes only under --out")
@@ -130,11 +136,11 @@ def parse_args(argv=None):
 
 def main(argv=None):
     a = parse_args(argv)
-    s = series(a.task, a.docs)
+    s = series(a.task, a.docs, a.dir)
     if not s:
         raise SystemExit(f"no results for {a.task} under {a.docs}")
     print(table(a.task, s, a.target))
-    path = Path(a.docs) / "gymnax_defaults" if a.out is None else Path(a.out)
+    path = Path(a.docs) / a.dir if a.out is None else Path(a.out)
     if path.suffix != ".png":
         path = path / f"{a.task}_vs_steps.png"
     figure(a.task, s, a.target, path)

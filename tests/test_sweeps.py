@@ -32,7 +32,7 @@ LAST = ("lanes_speed",)
 
 #: Optional modules a script's tiny run needs (a skip without them; tests/_optional.py).
 NEEDS = {"gymnax_study": ("gymnax", "matplotlib"),
-         "peers_gymnax": ("gymnax",), "random_fcs": ("gymnax",),
+         "peers_continuous": ("gymnax",), "peers_gymnax": ("gymnax",), "random_fcs": ("gymnax",),
          "selection_study": ("matplotlib",), "success_curve": ("gymnax",),
          "success_figure": ("matplotlib",), "tile_sarsa": ("gymnax",),
          "why_paper": ("matplotlib", "scipy")}
