@@ -102,7 +102,7 @@ def figure(task, s, target, path):
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("environment steps per learner (seed)")
     ax.set_ylabel("succeeds from all 10 test starts")
-    ax.set_title(f"{task}: success against environment steps (95% CIs shaded)")
+    ax.set_title(f"{task}: success against environment steps (95% CIs shaded)", fontsize=9)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2)
     fig.tight_layout()
     fqjax.save_figure(fig, path, dpi=110, bbox_inches=None)
