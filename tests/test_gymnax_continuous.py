@@ -119,3 +119,20 @@ def test_mountain_car_continuous_headline_reproduces():
     config = fqjax.default_config(env, selection="optimistic")
     _, success = fqjax.evaluate(fqjax.train(2027, config, None, 1000, env))
     assert stats.wilson_ci(int(success.all(axis=1).sum()), 1000)[1] >= 0.95
+
+
+def test_the_peers_harness_passes_a_swing_up_and_fails_zero_torque(monkeypatch):
+    """sweeps/peers_continuous.py tests rejax's policies with the env's own test starts
+    and success: the hand-written swing-up passes from all 10, the zero torque from none
+    (a harness that read success or the starts wrongly fails one of the two)."""
+    from pathlib import Path
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "sweeps"))
+    import peers_continuous
+    env = peers_continuous.test_env("Pendulum-v1")
+    assert env == fqjax.make_env("Pendulum-v1")
+    key = jax.random.PRNGKey(10_000)
+    _, up = jax.jit(lambda k: peers_continuous.greedy_test(swing_up, env, k))(key)
+    _, zero = jax.jit(lambda k: peers_continuous.greedy_test(
+        lambda obs: jnp.zeros((1,), jnp.float32), env, k))(key)
+    assert up.shape == zero.shape == (env.num_test_starts,)
+    assert np.asarray(up).all() and not np.asarray(zero).any()
