@@ -44,7 +44,7 @@ import sys
 import time
 from pathlib import Path
 
-from peers_gymnax import OldStepAPI, has_rejax, summary
+from peers_gymnax import OldStepAPI, add_budget_args, budget_rows, has_rejax, summary
 
 ROOT = Path(__file__).resolve().parent.parent
 #: task: (where rejax trains, the fqjax_envs constructor).
@@ -69,26 +69,17 @@ def load_envs():
 
 def test_env(task):
     """The fqjax env of ``task`` (the one ``fqjax.make_env(task)`` builds)."""
-    envs = load_envs()
+    load_envs()
     if TASKS[task] == "brax":
         from fqjax_envs.brax_control import BraxControlEnv
         return BraxControlEnv(task)
     from fqjax_envs.gymnax_continuous import GymnaxContinuousEnv
-    del envs
     return GymnaxContinuousEnv(task)
 
 
-class OldStepBrax:
+class OldStepBrax(OldStepAPI):
     """rejax's brax adapter with the older gymnax's 5-output ``step``: ``step_env``, and
     where it is done, a fresh ``reset_env`` from the step's key."""
-
-    def __init__(self, env):
-        self._env = env
-
-    def __getattr__(self, name):
-        if name.startswith("__") or name == "_env":
-            raise AttributeError(name)
-        return getattr(self._env, name)
 
     def step(self, key, state, action, params=None):
         import jax
@@ -101,12 +92,6 @@ class OldStepBrax:
 
     def reset(self, key, params=None):
         return self._env.reset_env(key, params)
-
-    def __hash__(self):
-        return hash((type(self), self._env.name))
-
-    def __eq__(self, other):
-        return isinstance(other, OldStepBrax) and other._env.name == self._env.name
 
 
 def train_env(task):
@@ -228,14 +213,7 @@ def parse_args(argv=None):
                                         "see the module docstring")
     ap.add_argument("--task", default=None, choices=sorted(TASKS), help="(required)")
     ap.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
-    ap.add_argument("--steps", nargs="*", type=float, default=[],
-                    help="environment steps per seed (e.g. fqjax's steps per learner)")
-    ap.add_argument("--seconds", type=float, default=None,
-                    help="a wall-clock budget for the whole run of --seeds seeds")
-    ap.add_argument("--probe-steps", type=int, default=20_000,
-                    help="steps per seed of the timing run behind --seconds")
-    ap.add_argument("--seeds", type=int, default=16)
-    ap.add_argument("--out", required=True, help="the JSON file to write")
+    add_budget_args(ap)
     ap.add_argument("--tiny", action="store_true",
                     help="the test's run (tests/test_sweeps.py): Pendulum-v1, PPO at 4096 "
                          "steps x 2 seeds; without rejax (fqjax's venv) a fixed policy "
@@ -252,31 +230,13 @@ def parse_args(argv=None):
 def main(argv=None):
     args = parse_args(argv)
     rows = []
-    out = Path(args.out)
-
-    def save():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps(rows, indent=1) + "\n")
-        tmp.replace(out)
     if args.tiny and not has_rejax():
         rows.append(fixed_row(args.task, args.seeds))
         print(json.dumps(rows[-1]), "(rejax is not installed: its training skipped)", flush=True)
         args.algos = []
-    for algo in args.algos:
-        for steps in args.steps:
-            rows.append(row(algo, args.task, steps, args.seeds, "equal env steps"))
-            print(json.dumps(rows[-1]), flush=True)
-            save()
-        if args.seconds:
-            probe = args.probe_steps
-            _, _, sec = train_seeds(algo, args.task, probe, args.seeds)
-            steps = max(probe, int(probe * args.seconds / sec))
-            rows.append(row(algo, args.task, steps, args.seeds,
-                            f"equal wall time ({args.seconds:.0f} s)"))
-            print(json.dumps(rows[-1]), flush=True)
-            save()
-    save()
+    budget_rows(args, rows,
+                lambda algo, steps, budget: row(algo, args.task, steps, args.seeds, budget),
+                lambda algo, steps: train_seeds(algo, args.task, steps, args.seeds)[2])
 
 
 if __name__ == "__main__":

@@ -62,7 +62,7 @@ class OldStepAPI:
         return hash((type(self), self._env.name))
 
     def __eq__(self, other):
-        return isinstance(other, OldStepAPI) and other._env.name == self._env.name
+        return type(other) is type(self) and other._env.name == self._env.name
 
 
 def policy(algo_name, algo, ts):
@@ -173,6 +173,48 @@ def has_rejax():
     return importlib.util.find_spec("rejax") is not None
 
 
+def add_budget_args(ap):
+    """The budget flags both peers scripts take: --steps, --seconds, --probe-steps,
+    --seeds, --out."""
+    ap.add_argument("--steps", nargs="*", type=float, default=[],
+                    help="environment steps per seed (e.g. fqjax's steps per learner)")
+    ap.add_argument("--seconds", type=float, default=None,
+                    help="a wall-clock budget for the whole run of --seeds seeds")
+    ap.add_argument("--probe-steps", type=int, default=20_000,
+                    help="steps per seed of the timing run behind --seconds")
+    ap.add_argument("--seeds", type=int, default=16)
+    ap.add_argument("--out", required=True, help="the JSON file to write")
+
+
+def write_rows(path, rows):
+    """The rows as JSON at ``path``, written whole (a temporary file, then a rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(rows, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def budget_rows(args, rows, make_row, train_seconds):
+    """Per algorithm of ``args.algos``: a row at each of ``args.steps`` (equal env steps),
+    then, with ``args.seconds``, one at the steps a timing run of ``args.probe_steps``
+    says fit in that time (equal wall time). ``make_row(algo, steps, budget)`` trains and
+    tests; ``train_seconds(algo, steps)`` times a training. Each row is printed and
+    ``--out`` rewritten as it comes."""
+    for algo in args.algos:
+        for steps in args.steps:
+            rows.append(make_row(algo, steps, "equal env steps"))
+            print(json.dumps(rows[-1]), flush=True)
+            write_rows(args.out, rows)
+        if args.seconds:
+            probe = args.probe_steps
+            steps = max(probe, int(probe * args.seconds / train_seconds(algo, probe)))
+            rows.append(make_row(algo, steps, f"equal wall time ({args.seconds:.0f} s)"))
+            print(json.dumps(rows[-1]), flush=True)
+            write_rows(args.out, rows)
+    write_rows(args.out, rows)
+
+
 #: --tiny: the smallest run of the same code (tests/test_sweeps.py).
 TINY = dict(task="CartPole-v1", algos=["ppo"], steps=[512.0], seeds=2, test_runs=2)
 
@@ -183,13 +225,8 @@ def parse_args(argv=None):
                                         "see the module docstring")
     ap.add_argument("--task", default=None, choices=sorted(TASKS), help="(required)")
     ap.add_argument("--algos", nargs="+", default=["ppo", "dqn"])
-    ap.add_argument("--steps", nargs="*", type=float, default=[],
-                    help="environment steps per seed (e.g. fqjax's steps per learner)")
-    ap.add_argument("--seconds", type=float, default=None,
-                    help="a wall-clock budget for the whole run of --seeds seeds")
-    ap.add_argument("--seeds", type=int, default=16)
+    add_budget_args(ap)
     ap.add_argument("--test-runs", type=int, default=10)
-    ap.add_argument("--out", required=True, help="the JSON file to write")
     ap.add_argument("--tiny", action="store_true",
                     help="the test's run (tests/test_sweeps.py): CartPole-v1, PPO at 512 steps x "
                          "2 seeds, 2 test runs; without rejax (fqjax's venv) a fixed policy "
@@ -210,19 +247,10 @@ def main(argv=None):
         rows.append(fixed_row(args.task, args.seeds, args.test_runs))
         print(json.dumps(rows[-1]), "(rejax is not installed: its training skipped)", flush=True)
         args.algos = []
-    for algo in args.algos:
-        for steps in args.steps:
-            rows.append(row(algo, args.task, steps, args.seeds, args.test_runs, "equal env steps"))
-            print(json.dumps(rows[-1]), flush=True)
-        if args.seconds:
-            probe = 20_000
-            _, _, sec = train_seeds(algo, args.task, probe, args.seeds)
-            steps = max(probe, int(probe * args.seconds / sec))
-            rows.append(row(algo, args.task, steps, args.seeds, args.test_runs,
-                            f"equal wall time ({args.seconds:.0f} s)"))
-            print(json.dumps(rows[-1]), flush=True)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
+    budget_rows(args, rows,
+                lambda algo, steps, budget: row(algo, args.task, steps, args.seeds,
+                                                args.test_runs, budget),
+                lambda algo, steps: train_seeds(algo, args.task, steps, args.seeds)[2])
 
 
 if __name__ == "__main__":
