@@ -47,6 +47,9 @@ class _Disk:
                 disk.written += len(text)
                 return real.write(text)
 
+            def __getattr__(self, name):     # read, seek, tell, flush (np.savez's zip)
+                return getattr(real, name)
+
             def __enter__(self):
                 return self
 

@@ -43,6 +43,10 @@ def _train_parser(sub):
                    help="with --stepping lanes: learners stepped at once per device (128)")
     t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a param, e.g. --set nu=50 --set env.fov=0.6")
+    t.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
+                   help="save the run in --out every N blocks (default 1; 0: only after the "
+                        "last block and on Ctrl-C); the same command on a folder holding an "
+                        "unfinished run resumes it, bit for bit")
     return t
 
 
@@ -185,6 +189,7 @@ def _rules(args) -> int:
 
 def _train(args) -> int:
     from fqjax.app import train_command
+    from fqjax.results.checkpoint import Interrupted
     try:
         if args.learners < 1:
             raise ValueError(f"--learners must be >= 1, got {args.learners}")
@@ -194,6 +199,12 @@ def _train(args) -> int:
     except (ValueError, TypeError) as err:
         print(f"fqjax: error: {err}", file=sys.stderr)
         return 2
+    except Interrupted as err:
+        print(err, file=sys.stderr)
+        return 130
+    except OSError as err:     # a full disk, a failed write: the message names the file
+        print(f"fqjax: error: {err}", file=sys.stderr)
+        return 1
 
 
 def main(argv=None) -> int:

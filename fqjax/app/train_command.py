@@ -15,6 +15,7 @@ import jaxlib
 import numpy as np
 
 from fqjax import files
+from fqjax.config import Config
 from fqjax.defaults import default_params
 from fqjax.env import actions
 from fqjax.env.registry import make_env, spec
@@ -23,12 +24,13 @@ from fqjax.population.evaluate import evaluate, warm_evaluate
 from fqjax.population.params import broadcast_params
 from fqjax.population.train import train
 from fqjax.portable import deploy, rules
+from fqjax.results import checkpoint as checkpoints
 from fqjax.results.fcs import save_fcs
 from fqjax.results.representative import representative
 from fqjax.results.rollout import test_key
 from fqjax.studies import stats
-from fqjax.studies.resolution import (PILOT_LEARNERS, default_config, grid, pilot_grids,
-                                      resolution_pilot)
+from fqjax.studies.resolution import (PILOT_LEARNERS, Pilot, default_config, grid,
+                                      pilot_grids, resolution_pilot)
 from fqjax.studies.seeds import parse_assignments
 from fqjax.version import __version__
 
@@ -74,10 +76,44 @@ def start_label(env, i):
     return f"test start {i + 1}"
 
 
+#: The flags that make a run: a checkpoint resumes only under the same ones.
+RUN_FLAGS = ("env", "learners", "seed", "selection", "best", "blocks", "trials_per_block",
+             "no_camera", "sets", "inference", "levels", "stepping", "lanes", "set")
+
+
+def run_flags(args) -> dict:
+    return {name: getattr(args, name) for name in RUN_FLAGS}
+
+
+def _resume_point(args, out: Path):
+    """The checkpoint ``out`` holds for these flags (its header), or None; an unfinished
+    run of other flags is refused, naming them."""
+    if args.checkpoint_every < 0:
+        raise ValueError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
+    got = checkpoints.read(out)
+    if got is None:
+        return None
+    head = got[0]
+    saved = (head.get("extra") or {}).get("flags", {})
+    now = checkpoints.as_json(run_flags(args))
+    diff = [f"--{k.replace('_', '-')} {saved.get(k)!r} there, {now[k]!r} here"
+            for k in RUN_FLAGS if saved.get(k) != now[k]]
+    if diff:
+        raise ValueError(f"{out}/ holds an unfinished run with other flags ({'; '.join(diff)}):"
+                         f" run it with its own flags to resume it, or give another --out "
+                         f"(or remove {out / checkpoints.FILE} to start over)")
+    return head
+
+
 def run(args) -> int:
     """The whole command; returns its exit code."""
-    env, config, params, pilot = _setup(args)
     out = Path(args.out)
+    head = _resume_point(args, out)
+    env, config, params, pilot = _setup(args, None if head is None else head["extra"])
+    extra = {"flags": checkpoints.as_json(run_flags(args)), "config": dataclasses.asdict(config),
+             "pilot": None if pilot is None else dataclasses.asdict(pilot)}
+    ckpt = checkpoints.Checkpoint(out, args.checkpoint_every, checkpoints.as_json(extra))
+    ckpt.resumed_blocks = 0 if head is None else int(head["blocks_done"])
     camera = (f", camera={'on' if bool(params.env.camera) else 'off'}"
               if hasattr(params.env, "camera") else "")
     print(f"fqjax train: {env.name}, {args.learners} learners, seed {args.seed}, "
@@ -85,22 +121,27 @@ def run(args) -> int:
           f"{'x'.join(str(len(c)) for c in config.centers)} sets ({config.num_rules} rules), "
           f"{config.blocks} blocks x "
           f"{config.trials_per_block} trials -> {out}/", flush=True)
-    result, wall = _train(args, env, config, params)
+    if head is not None:
+        print(f"resuming the run in {out}/ from its checkpoint: {head['blocks_done']} of "
+              f"{config.blocks} blocks done", flush=True)
+    result, wall = _train(args, env, config, params, ckpt)
     t1 = time.perf_counter()
     test_pay, test_suc = evaluate(result)
     test_s = time.perf_counter() - t1
     t2 = time.perf_counter()
     figures = _statistics(result, test_suc)
     stats_s = time.perf_counter() - t2
-    _print_results(result, env, figures, wall)
+    _print_results(result, env, figures, wall, ckpt.resumed_blocks)
     t3 = time.perf_counter()
     rep = representative(test_pay, test_suc)
     summary = _summary(args, env, config, params, figures, rep, wall, test_s, stats_s,
                        int(result.steps.sum()), pilot)
+    summary["resumed_after_block"] = ckpt.resumed_blocks or None
     written = _write_run(out, result, env, figures, summary, test_pay, test_suc, rep)
     written += _figures(out, result, env, figures, rep, args.learners)
     files_s = time.perf_counter() - t3
     rest = test_s + stats_s + files_s
+    ckpt.remove()               # every output is written: the run is finished
     print(f"wrote {', '.join(written)} to {out}/")
     print(f"time: training {wall:.1f} s; greedy test {test_s:.1f} s, statistics {stats_s:.1f} s, "
           f"files and plots {files_s:.1f} s (together {rest:.1f} s, {100 * rest / wall:.0f}% "
@@ -108,8 +149,9 @@ def run(args) -> int:
     return 0
 
 
-def _setup(args):
-    """The env, config and params the flags ask for."""
+def _setup(args, saved=None):
+    """The env, config and params the flags ask for (``saved``: a checkpoint's extra,
+    whose config and resolution pilot a resumed run keeps)."""
     env = make_env(args.env)
     sets = parse_sets(args.sets)
     kw = dict(selection=args.selection, blocks=args.blocks,
@@ -131,6 +173,16 @@ def _setup(args):
     params = parse_set(args.set, params)                       # a bad --set before any pilot
     pilot = None
     grids = pilot_grids(env, **kw) if sets is None and args.selection == "optimistic" else None
+    if saved is not None:          # a resumed run keeps its config and resolution pilot
+        cfg = dict(saved["config"])
+        config = Config(**{**cfg, "centers": tuple(tuple(r) for r in cfg["centers"])})
+        p = saved.get("pilot")
+        if p is not None:
+            pilot = Pilot(sets=tuple(p["sets"]), candidates=tuple(map(tuple, p["candidates"])),
+                          shares=tuple(p["shares"]), learners=p["learners"],
+                          seconds=p["seconds"])
+            print(f"{pilot.describe()} (from the checkpoint)", flush=True)
+        return env, config, params, pilot
     if grids is not None:                                      # optimistic picks its grid
         print(f"resolution pilot: {PILOT_LEARNERS} learners at {grid(grids[0])} (derived) and "
               f"{grid(grids[1])} ...", flush=True)
@@ -140,11 +192,13 @@ def _setup(args):
     return env, config, params, pilot
 
 
-def _progress(config):
-    """(callback for train, close): a tqdm bar of blocks, or a line per block."""
+def _progress(config, done: int = 0):
+    """(callback for train, close): a tqdm bar of blocks (``done`` of them already), or a
+    line per block."""
     try:
         from tqdm import tqdm
-        bar = tqdm(total=config.blocks, unit="block", file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=config.blocks, initial=done, unit="block", file=sys.stderr,
+                   dynamic_ncols=True)
     except ImportError:  # pragma: no cover
         bar = None
 
@@ -158,19 +212,21 @@ def _progress(config):
     return progress, (bar.close if bar is not None else (lambda: None))
 
 
-def _train(args, env, config, params):
+def _train(args, env, config, params, ckpt=None):
     """Trains the learners; the greedy test's program and the figures' rollout compile
     in background threads meanwhile (they would otherwise follow the run). Returns
     (Result, training wall time)."""
-    progress, close = _progress(config)
+    progress, close = _progress(config, ckpt.resumed_blocks if ckpt is not None else 0)
     t0 = time.perf_counter()
     warm = [warm_evaluate((config, env, args.learners,
                            broadcast_params(params, args.learners, env))),
             _warm_rollout(config, env, params)]
-    result = train(args.seed, config, params, args.learners, env=env, callback=progress,
-                   stepping=args.stepping, lanes=args.lanes)
+    try:
+        result = train(args.seed, config, params, args.learners, env=env, callback=progress,
+                       stepping=args.stepping, lanes=args.lanes, checkpoint=ckpt)
+    finally:
+        close()
     wall = time.perf_counter() - t0
-    close()
     for thread in warm:
         thread.join()
     return result, wall
@@ -210,7 +266,7 @@ def _statistics(result, test_suc) -> dict:
                          for i in range(test_suc.shape[1])]}
 
 
-def _print_results(result, env, figures, wall):
+def _print_results(result, env, figures, wall, resumed_blocks: int = 0):
     block_pay, block_suc = figures["block_pay"], figures["block_suc"]
     start_ci, both_ci, both = figures["start_ci"], figures["both_ci"], figures["both"]
     print("\nblock  mean payoff [95% CI]     success rate [95% CI]")
@@ -228,9 +284,11 @@ def _print_results(result, env, figures, wall):
     what = "BOTH poses" if len(start_ci) == 2 else f"ALL {len(start_ci)} test starts"
     print(f"  success from {what}: {both_ci[0]:.3f} [{both_ci[1]:.3f}, "
           f"{both_ci[2]:.3f}] of {both.size} learners")
-    steps = int(result.steps.sum())
-    print(f"\n{steps:,} live learner-steps in {wall:.1f} s ({steps / wall:,.0f} per s, "
-          f"compile included)")
+    steps = int(result.steps[:, resumed_blocks * result.config.trials_per_block:].sum())
+    here = f" (blocks {resumed_blocks + 1}-{result.config.blocks}, resumed)" \
+        if resumed_blocks else ""
+    print(f"\n{steps:,} live learner-steps{here} in {wall:.1f} s ({steps / max(wall, 1e-9):,.0f}"
+          f" per s, compile included)")
 
 
 def _summary(args, env, config, params, figures, rep, wall, test_s, stats_s, steps,
@@ -269,7 +327,7 @@ def _write_run(out, result, env, figures, summary, test_pay, test_suc, rep):
     files.write_json(out / "summary.json", summary)
     result.save(out / "result.npz")       # fqjax.load_result reads it; train(init=) continues
     with files.atomic_path(out / "test.npz") as tmp:
-        with open(tmp, "wb") as f:
+        with files._open(tmp, "wb") as f:
             np.savez_compressed(f, test_payoff=test_pay, test_success=test_suc)
     save_fcs(out / "fcs.json", result, rep)
     counts = rules.population_summary(result.best_fcs, config.num_actions)

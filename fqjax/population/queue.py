@@ -11,8 +11,9 @@ import numpy as np
 from fqjax.config import Config
 from fqjax.population.chunks import prepare
 from fqjax.population.lanes import centers_argument, lane_programs
-from fqjax.population.layout import LANES, pad_ids, pad_rows, padding
+from fqjax.population.layout import LANES, mesh, pad_ids, pad_rows, padding, shard_last
 from fqjax.population.programs import BlockOutput
+from fqjax.results.checkpoint import CheckpointError
 
 #: Lanes per device by default (``fqjax bench``; the tail of a run, where the queue
 #: is empty and the last learners finish, costs less with fewer lanes).
@@ -49,39 +50,79 @@ class QueueRun:
         self.start, self.segment = lane_programs(config, env, self.devices, self.lanes, self.q,
                                                  first_trial, example)
 
-    def run(self, callback: Callable | None = None, ticks: int | None = None):
+    def run(self, callback: Callable | None = None, ticks: int | None = None, checkpoint=None,
+            stop: Callable = lambda: False, resume=None):
         """Runs every queued learner through trials ``first_trial ..``; calls
         ``callback(block, BlockOutput)`` once every learner has finished the block
         (with the FCSs of the run's last block, None before, as in lockstep).
         Returns the device record (learner order restored by :meth:`results`).
-        ``ticks``: per segment (default ``SEGMENT_TICKS``)."""
+        ``ticks``: per segment (default ``SEGMENT_TICKS``). ``checkpoint``
+        (:class:`fqjax.results.checkpoint.Checkpoint`): saves the device loop between
+        two segments when a block it is due after is done by every learner, at the
+        end, and once ``stop()`` (then raises ``Interrupted``); ``resume``: (blocks
+        done, arrays) of such a checkpoint, to go on from."""
         ticks = SEGMENT_TICKS if ticks is None else ticks
         c = self.chunk
         centers = centers_argument(self.config)
-        lanes, record, nxt = self.start(c.keys, c.params, c.state, centers)
-        tpb = self.config.trials_per_block
-        reported = self.first // tpb
+        blocks = self.config.blocks
+        if resume is None:
+            lanes, record, nxt = self.start(c.keys, c.params, c.state, centers)
+            reported = self.first // self.config.trials_per_block
+        else:
+            (lanes, record, nxt), reported = self._restore(resume, centers), resume[0]
+        saved = reported
         while True:
             lanes, record, nxt = self.segment(lanes, record, nxt, c.keys, c.params, c.state,
                                               np.int32(ticks), centers)
             done, slot, t = jax.device_get((record.done, lanes.slot, lanes.t))
+            finished = bool(done[self._back][:self.n].all())
+            trials = self._trials_done(done, slot, t)
+            now = blocks if finished else (self.first + int(trials.min())) \
+                // self.config.trials_per_block
+            if checkpoint is not None and (stop() or any(checkpoint.due(b, blocks) for b in
+                                                         range(saved + 1, now + 1))):
+                checkpoint.save(now, self._loop_arrays(lanes, record, nxt))
+                saved = now
             if callback is not None:
-                trials = self._trials_done(done, slot, t)
-                for b in range(reported, (self.first + int(trials.min())) // tpb):
+                for b in range(reported, now):
                     callback(b, self._block(record, lanes, b))
-                    reported = b + 1
-            if done[self._back][:self.n].all():
+            reported = now
+            if stop():               # Ctrl-C (only with a checkpoint): saved, then stop
+                if saved != now:
+                    checkpoint.save(now, self._loop_arrays(lanes, record, nxt))
+                raise checkpoint.interrupted(now, blocks)
+            if finished:
                 #: lane-steps run (live or not): ticks x lanes, summed over the devices
                 self.lane_steps = int(np.sum(jax.device_get(record.ticks))) * self.lanes
-                if callback is not None:
-                    for b in range(reported, self.config.blocks):
-                        callback(b, self._block(record, lanes, b))
                 return record
             if (slot < 0).all() and (jax.device_get(nxt) >= self.q).all():
                 missing = np.flatnonzero(~done[self._back][:self.n])
                 raise RuntimeError(f"fqjax: every lane is idle and the queue is empty, but "
                                    f"learners {missing[:8].tolist()} never finished "
                                    "(a bug in fqjax.population.lanes)")
+
+    def _loop_arrays(self, lanes, record, nxt) -> dict:
+        """The device loop between two segments, as a checkpoint's arrays."""
+        leaves = jax.tree.leaves(jax.device_get((lanes, record, nxt)))
+        return {f"loop.{i:04d}": np.asarray(x) for i, x in enumerate(leaves)}
+
+    def _restore(self, resume, centers):
+        """The device loop of a checkpoint, every leaf's shape and dtype checked against
+        this run's, placed on the devices as the segments expect."""
+        c = self.chunk
+        shapes = jax.eval_shape(self.start, c.keys, c.params, c.state, centers)
+        want, tree = jax.tree.flatten(shapes)
+        data = resume[1]
+        leaves = []
+        for i, w in enumerate(want):
+            x = data.get(f"loop.{i:04d}")
+            if x is None or x.shape != w.shape or x.dtype != w.dtype:
+                raise CheckpointError(
+                    f"checkpoint: its device loop's leaf {i} is "
+                    f"{'missing' if x is None else f'{x.dtype}{list(x.shape)}'}, this run's "
+                    f"{w.dtype}{list(w.shape)}; remove it to start over")
+            leaves.append(x)
+        return shard_last(jax.tree.unflatten(tree, leaves), mesh(self.devices))
 
     def _trials_done(self, done, slot, t):
         """Trials each (real) learner has finished: all if done, its lane's ``t`` if in

@@ -28,6 +28,9 @@ from fqjax.population.layout import CHUNK_PER_DEVICE, chunks
 from fqjax.population.params import broadcast_params, check_count, check_learner_ids
 from fqjax.population.programs import BlockOutput
 from fqjax.population.queue import QueueRun
+from fqjax.learner.state import LearnerState
+from fqjax.population.queue import LANES_PER_DEVICE
+from fqjax.results import checkpoint as checkpoints
 from fqjax.results.result import Result
 
 
@@ -36,7 +39,7 @@ def train(key, config: Config | None = None, params: Params | None = None,
           chunk_size: int | None = None, pad_to: int | None = None,
           callback: Callable[[int, BlockOutput], None] | None = None,
           init: Result | None = None, stepping: str = "lockstep",
-          lanes: int | None = None) -> Result:
+          lanes: int | None = None, checkpoint=None, checkpoint_every: int = 1) -> Result:
     """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
 
     Args:
@@ -86,6 +89,17 @@ def train(key, config: Config | None = None, params: Params | None = None,
         different times (CartPole-v1: 4-5x), slower where they end together
         (docs/speed.md). Callbacks come once every
         learner has finished the block.
+      checkpoint: a folder (or a :class:`fqjax.Checkpoint`) to save the run in as it
+        goes (:mod:`fqjax.results.checkpoint`): after every ``checkpoint_every``
+        blocks, after the last one, and on Ctrl-C (the first one lets the current
+        block finish, saves and raises :class:`fqjax.Interrupted`; a second stops at
+        once). If the folder holds a checkpoint of this run (the same key, config,
+        params, learners, env and stepping), training resumes from it, bit for bit as
+        if never stopped; another run's is refused. Callbacks come for the blocks
+        run in this call. The checkpoint of a finished run stays: calling again
+        returns the same Result after the best-FCS pick.
+      checkpoint_every: blocks between checkpoints (0: only after the last block and
+        on Ctrl-C).
     """
     if stepping not in ("lockstep", "lanes"):
         raise ValueError(f"stepping must be 'lockstep' or 'lanes', got {stepping!r}")
@@ -93,6 +107,7 @@ def train(key, config: Config | None = None, params: Params | None = None,
     if lanes is not None and stepping != "lanes":
         raise ValueError(f"lanes={lanes} applies to stepping='lanes' only, got stepping="
                          f"{stepping!r}")
+    ckpt = checkpoints.as_checkpoint(checkpoint, checkpoint_every)
     root, config, params, n, ids, env, done = _arguments(key, config, params, num_learners,
                                                          env, learner_ids, init)
     params_b = broadcast_params(params, n, env)
@@ -105,17 +120,27 @@ def train(key, config: Config | None = None, params: Params | None = None,
         BlockOutput(np.asarray(init.payoff), np.asarray(init.success), np.asarray(init.steps),
                     None)]
     state0 = None if init is None else jax.tree.map(np.asarray, init.state)
-    if stepping == "lanes":
-        out, state = _run_queue(root, config, params_host, ids, env, devices, state0, done,
-                                lanes, callback)
-        outs.append(out)
-        tpb = config.trials_per_block
-        last = BlockOutput(out.payoff[:, -tpb:], out.success[:, -tpb:], out.steps[:, -tpb:],
-                           out.winners)
-    else:
-        outs, state = _run_chunks(root, config, params_host, ids, env, devices, state0, done,
-                                  chunk_size, pad_to, outs, callback)
-        last = outs[-1]
+    resumed = None
+    if ckpt is not None:
+        layout = None if stepping == "lockstep" else {
+            "devices": len(devices), "lanes": LANES_PER_DEVICE if lanes is None else lanes}
+        resumed = ckpt.resume(checkpoints.fingerprint(
+            root, config, params_host, ids, env, stepping, layout,
+            first_trial=done * config.trials_per_block))
+        if resumed is not None and stepping == "lockstep":
+            done, outs, state0 = _resumed_lockstep(ckpt, resumed, config, n)
+    with checkpoints.deferred_interrupt(ckpt is not None) as stop:
+        if stepping == "lanes":
+            out, state = _run_queue(root, config, params_host, ids, env, devices, state0, done,
+                                    lanes, callback, ckpt, stop, resumed)
+            outs.append(out)
+            tpb = config.trials_per_block
+            last = BlockOutput(out.payoff[:, -tpb:], out.success[:, -tpb:],
+                               out.steps[:, -tpb:], out.winners)
+        else:
+            outs, state = _run_chunks(root, config, params_host, ids, env, devices, state0,
+                                      done, chunk_size, pad_to, outs, callback, ckpt, stop)
+            last = outs[-1]
     best_fcs, best_payoff = _best_of_last_block(last, root, ids, params_host, config, env,
                                                 devices, chunk_size)
     cat = lambda name: np.concatenate([getattr(o, name) for o in outs], axis=1)  # noqa: E731
@@ -125,7 +150,7 @@ def train(key, config: Config | None = None, params: Params | None = None,
 
 
 def _run_chunks(root, config, params_host, ids, env, devices, state0, done, chunk_size,
-                pad_to, outs, callback):
+                pad_to, outs, callback, ckpt=None, stop=lambda: False):
     """Lockstep: chunks of at most ``chunk_size`` learners (all the same shape, so one
     compiled program), each chunk's state on the devices; returns (outs with every
     block from block ``done`` on, final state learner-first)."""
@@ -136,20 +161,64 @@ def _run_chunks(root, config, params_host, ids, env, devices, state0, done, chun
                      state0=None if state0 is None else jax.tree.map(
                          lambda x: x[lo:hi], state0))
              for lo, hi in bounds]
-    parts, outs = _run_blocks(parts, bounds, config, done, outs, callback)
-    state = jax.tree.map(
+    parts, outs = _run_blocks(parts, bounds, config, done, outs, callback, ckpt, stop)
+    return outs, _host_state(parts, bounds)
+
+
+def _host_state(parts, bounds):
+    """The chunks' state on the host, learner-first, padding dropped."""
+    return jax.tree.map(
         lambda *xs: np.concatenate([np.moveaxis(x, -1, 0)[:hi - lo]
                                     for x, (lo, hi) in zip(xs, bounds)]),
         *[jax.device_get(part.state) for part in parts])
-    return outs, state
 
 
-def _run_queue(root, config, params_host, ids, env, devices, state0, done, lanes, callback):
+def _resumed_lockstep(ckpt, resumed, config: Config, n: int):
+    """(blocks done, the history as train's ``outs``, the learners' state) of a lockstep
+    checkpoint, every array's shape checked."""
+    done, data = resumed
+    tpb, trials, m, k = config.trials_per_block, done * config.trials_per_block, \
+        config.num_rules, config.num_actions
+    want = {"payoff": (n, trials), "success": (n, trials), "steps": (n, trials),
+            "state.q": (n, m, k), "state.dq": (n, m, k), "state.fitness": (n, m, k),
+            "state.winners": (n, m), "state.fired": (n, m)}
+    if done == config.blocks:
+        want["winners"] = (n, tpb, m)
+    for name, shape in want.items():
+        if name not in data or data[name].shape != shape:
+            raise checkpoints.CheckpointError(
+                f"checkpoint {ckpt.path}: {name} is "
+                f"{'missing' if name not in data else list(data[name].shape)}, expected "
+                f"{list(shape)} for {done} blocks done; remove it to start over")
+    state = LearnerState(**{s: data[f"state.{s}"] for s in ("q", "dq", "fitness", "winners",
+                                                            "fired")})
+    hist = [data["payoff"], data["success"], data["steps"]]
+    if done < config.blocks:
+        return done, [BlockOutput(*hist, None)], state
+    head = BlockOutput(*(h[:, :-tpb] for h in hist), None)     # the last block apart,
+    last = BlockOutput(*(h[:, -tpb:] for h in hist), data["winners"])  # with its FCSs
+    return done, [head, last], state
+
+
+def _save_lockstep(ckpt, parts, bounds, outs, blocks_done: int, last_block: bool):
+    """A lockstep checkpoint after ``blocks_done`` blocks (``outs``: every block's output)."""
+    state = _host_state(parts, bounds)
+    arrays = {name: np.concatenate([getattr(o, name) for o in outs], axis=1)
+              for name in ("payoff", "success", "steps")}
+    arrays.update({f"state.{f}": np.asarray(getattr(state, f))
+                   for f in ("q", "dq", "fitness", "winners", "fired")})
+    if last_block:
+        arrays["winners"] = outs[-1].winners
+    ckpt.save(blocks_done, arrays)
+
+
+def _run_queue(root, config, params_host, ids, env, devices, state0, done, lanes, callback,
+               ckpt=None, stop=lambda: False, resumed=None):
     """Learners that never wait (:mod:`fqjax.population.queue`): every trial from block
     ``done`` on; returns (their BlockOutput with the last block's FCSs, final state)."""
     run = QueueRun(root, config, params_host, ids, env, devices, state0=state0,
                    first_trial=done * config.trials_per_block, lanes_per_device=lanes)
-    return run.results(run.run(callback))
+    return run.results(run.run(callback, checkpoint=ckpt, stop=stop, resume=resumed))
 
 
 def _arguments(key, config, params, num_learners, env, learner_ids, init):
@@ -178,10 +247,12 @@ def _arguments(key, config, params, num_learners, env, learner_ids, init):
         env, done
 
 
-def _run_blocks(parts, bounds, config: Config, done: int, outs, callback):
+def _run_blocks(parts, bounds, config: Config, done: int, outs, callback, ckpt=None,
+                stop=lambda: False):
     """Blocks ``done .. config.blocks - 1`` of every chunk; returns the chunks (their
     final state) and the blocks' outputs (NumPy, learners first; the FCSs of the last
-    block only)."""
+    block only). With ``ckpt``: a checkpoint when one is due, or once ``stop()`` (Ctrl-C),
+    then :class:`~fqjax.results.checkpoint.Interrupted`."""
     block_program = parts[0].programs[1]
     for b in range(done, config.blocks):
         ran = []
@@ -195,8 +266,15 @@ def _run_blocks(parts, bounds, config: Config, done: int, outs, callback):
         if b < config.blocks - 1:
             out = out._replace(winners=None)  # only the last block's FCSs are kept
         outs.append(out)
+        saved = ckpt is not None and (ckpt.due(b + 1, config.blocks) or stop())
+        if saved:
+            _save_lockstep(ckpt, parts, bounds, outs, b + 1, b == config.blocks - 1)
         if callback is not None:
             callback(b, out)
+        if stop():                   # Ctrl-C (only with a checkpoint): saved, then stop
+            if not saved:
+                _save_lockstep(ckpt, parts, bounds, outs, b + 1, b == config.blocks - 1)
+            raise ckpt.interrupted(b + 1, config.blocks)
     return parts, outs
 
 

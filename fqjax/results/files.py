@@ -19,7 +19,7 @@ import numpy as np
 
 from fqjax.config import Config, Params, env_leaves
 from fqjax.env.registry import resolve, spec
-from fqjax.files import atomic_path
+from fqjax import files
 from fqjax.learner.state import LearnerState
 from fqjax.version import __version__
 
@@ -55,8 +55,8 @@ def save_result(path, result) -> None:
     for path_, leaf in env_leaves(params.env):
         arrays[f"params.{path_}"] = np.asarray(leaf)
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
+    with files.atomic_path(path) as tmp:
+        with files._open(tmp, "wb") as f:   # (tests swap in a full disk)
             np.savez(f, **arrays)      # uncompressed: 10,000 learners write in a blink
 
 
