@@ -90,10 +90,18 @@ _EXPORTS = {
     "TuneError": "fqjax.studies.tune",
 }
 
-__all__ = sorted(_EXPORTS) + ["__version__"]
+__all__ = sorted(_EXPORTS) + ["__version__", "log"]
+
+
+#: Subpackages reached as attributes (``fqjax.log.mlflow(...)``), imported on first use.
+_SUBPACKAGES = {"log": "fqjax.log"}
 
 
 def __getattr__(name):
+    if name in _SUBPACKAGES:
+        value = importlib.import_module(_SUBPACKAGES[name])
+        globals()[name] = value
+        return value
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'fqjax' has no attribute {name!r}")

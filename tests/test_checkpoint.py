@@ -65,7 +65,7 @@ def test_resume_is_bit_identical(tmp_path, monkeypatch, env_name, stepping):
     whole = fqjax.train(5, config, num_learners=N, **kw)
     monkeypatch.setattr(queue, "SEGMENT_TICKS", 25)    # lanes: checkpoints between blocks
     with pytest.raises(_Stop):
-        fqjax.train(5, config, num_learners=N, checkpoint=tmp_path, callback=_stop_after(0),
+        fqjax.train(5, config, num_learners=N, checkpoint=tmp_path, callback=_stop_after(1),
                     **kw)
     done = checkpoints.read(tmp_path)[0]["blocks_done"]
     assert 1 <= done < config.blocks
@@ -171,7 +171,7 @@ def cli_reference(tmp_path_factory):
 def test_cli_refuses_other_flags(tmp_path, capsys):
     folder = tmp_path / "run"
     with pytest.raises(_Stop):
-        fqjax_train_until(folder, 0)
+        fqjax_train_until(folder, 1)
     assert main(FLAGS + ["--out", str(folder), "--blocks", "5"]) == 2
     err = capsys.readouterr().err
     assert "holds an unfinished run with other flags (--blocks 4 there, 5 here)" in err, err
@@ -202,7 +202,7 @@ def fqjax_train_until(folder, block):
 def test_cli_resumes_bit_identically(tmp_path, cli_reference, capsys):
     folder = tmp_path / "run"
     with pytest.raises(_Stop):
-        fqjax_train_until(folder, 1)
+        fqjax_train_until(folder, 2)
     assert checkpoints.read(folder)[0]["blocks_done"] == 2
     assert main(FLAGS + ["--out", str(folder)]) == 0
     assert "resuming the run in" in capsys.readouterr().out

@@ -23,7 +23,7 @@ LAYERS = [
     ("results", ["fqjax.results"]),
     ("population", ["fqjax.population"]),
     ("studies", ["fqjax.studies"]),
-    ("app", ["fqjax.app"]),
+    ("app", ["fqjax.app", "fqjax.log"]),
     ("api", ["fqjax", "fqjax.deploy", "fqjax.__main__"]),   # the root: the public names
 ]
 

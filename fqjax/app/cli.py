@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
 
@@ -131,6 +132,14 @@ def parser() -> argparse.ArgumentParser:
     _file_parsers(sub)
     for q in (t, sw, s, tu):
         q.add_argument("--report", action="store_true", help="also write OUT/report.html")
+        q.add_argument("--log", action="append", default=[],
+                       choices=("mlflow", "tensorboard", "wandb"),
+                       help="also log the run to a tracker (repeatable): its params, every "
+                            "block's payoff and success while it runs, the outputs at the end "
+                            "(MLflow: OUT/mlflow.db; TensorBoard: OUT/tensorboard; W&B: "
+                            "OUT/wandb, offline unless logged in); pip install 'fqjax[track]'")
+        q.add_argument("--tracking-uri", default=None,
+                       help="with --log mlflow: an MLflow server (default: OUT/mlflow.db)")
     return p
 
 
@@ -147,13 +156,45 @@ def _studies(args) -> int:
     from fqjax.studies.sweeps import SweepError
     from fqjax.studies.tables import ResultsError
     try:
-        wrote = getattr(study_commands, args.command)(args)
-    except (SweepError, ResultsError) as err:
+        args.study_log = _study_log(args)
+    except (ValueError, ImportError) as err:
         print(f"fqjax: error: {err}", file=sys.stderr)
         return 2
-    if wrote:
-        _maybe_report(args, args.out)
+    trackers = [] if args.study_log is None else args.study_log.trackers
+    try:
+        wrote = getattr(study_commands, args.command)(args)
+        if wrote:
+            _maybe_report(args, args.out)
+            if args.study_log is not None:
+                args.study_log.finish(args.out)
+    except (SweepError, ResultsError) as err:
+        for t in trackers:
+            t.close(failed=True)
+        print(f"fqjax: error: {err}", file=sys.stderr)
+        return 2
+    except BaseException:
+        for t in trackers:
+            t.close(failed=True)
+        raise
+    for t in trackers:
+        t.close()
     return 0
+
+
+def _study_log(args):
+    """``--log``'s trackers for a study, its command and flags logged (None without)."""
+    if not getattr(args, "log", None):
+        return None
+    from fqjax.log import open_trackers
+    from fqjax.log.studies import StudyLog
+    trackers = open_trackers(args.log, args.out, tracking_uri=args.tracking_uri,
+                             run_name=f"{args.command} {Path(args.out).name}")
+    flags = {f"flag.{k}": v if isinstance(v, (int, float, str, bool)) else str(v)
+             for k, v in vars(args).items() if k not in ("log", "tracking_uri", "argv")}
+    command = "fqjax " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
+    for t in trackers:
+        t.log_run(command=command, **flags)
+    return StudyLog(trackers)
 
 
 def _files(args) -> int:
@@ -193,10 +234,8 @@ def _train(args) -> int:
     try:
         if args.learners < 1:
             raise ValueError(f"--learners must be >= 1, got {args.learners}")
-        code = train_command.run(args)
-        _maybe_report(args, args.out)
-        return code
-    except (ValueError, TypeError) as err:
+        return train_command.run(args)      # (with --report, it writes the report too)
+    except (ValueError, TypeError, ImportError) as err:
         print(f"fqjax: error: {err}", file=sys.stderr)
         return 2
     except Interrupted as err:
@@ -210,6 +249,9 @@ def _train(args) -> int:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     args.argv = argv
+    if getattr(args, "tracking_uri", None) and "mlflow" not in args.log:
+        print("fqjax: error: --tracking-uri is for --log mlflow", file=sys.stderr)
+        return 2
     if args.command in ("sweep", "seeds", "plot", "tune"):
         return _studies(args)
     if args.command in ("report", "animate"):

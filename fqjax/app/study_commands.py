@@ -25,9 +25,10 @@ def distributed(args):
     jax.distributed.initialize(**kw)
 
 
-def run_sweep(spec, out, what):
-    """Runs a parsed sweep with a progress bar; returns the results path (None when
-    other processes of a multi-host run still hold chunks)."""
+def run_sweep(spec, out, what, log=None):
+    """Runs a parsed sweep with a progress bar (``log``: a
+    :class:`fqjax.log.studies.StudyLog` for ``--log``); returns the results path (None
+    when other processes of a multi-host run still hold chunks)."""
     from fqjax.studies import sweeps
     total = len(spec.configs) * spec.seeds
     print(f"{what}: {len(spec.configs)} configuration(s) x {spec.seeds} seeds "
@@ -38,16 +39,19 @@ def run_sweep(spec, out, what):
     except ImportError:  # pragma: no cover
         bar = None
     t0 = time.perf_counter()
-    steps = [0]
+    steps, learners_done = [0], [0]
 
     def progress(n, units, learners, live_steps):
         steps[0] += live_steps
+        learners_done[0] += learners
         rate = steps[0] / max(time.perf_counter() - t0, 1e-9)
         if bar is not None:
             bar.set_postfix_str(f"chunk {n}/{units}, {rate / 1e6:.2f} M learner-steps/s")
             bar.update(learners)
+        if log is not None:
+            log.progress(n, units, learners_done[0], rate)
 
-    path = sweeps.run(spec, out, progress)
+    path = sweeps.run(spec, out, progress, on_chunk=None if log is None else log.chunk)
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
@@ -63,7 +67,7 @@ def sweep(args) -> bool:
     from fqjax.studies import sweeps
     spec = sweeps.load(args.file)
     distributed(args)
-    path = run_sweep(spec, args.out, f"fqjax sweep {args.file}")
+    path = run_sweep(spec, args.out, f"fqjax sweep {args.file}", getattr(args, "study_log", None))
     if path is None:
         return False
     print(Path(args.out, "summary.csv").read_text(), end="")
@@ -78,7 +82,9 @@ def tune(args) -> bool:
     spec = tune.load(args.file)
     print(f"fqjax tune {args.file}: {spec.trials} configurations x {spec.seeds} seeds, batches "
           f"of {spec.batch} ({spec.sampler}, pruner {spec.pruner}) -> {args.out}/", flush=True)
-    summary = tune.run(spec, args.out, args.storage, log=lambda line: print(line, flush=True))
+    study_log = getattr(args, "study_log", None)
+    summary = tune.run(spec, args.out, args.storage, log=lambda line: print(line, flush=True),
+                       on_batch=None if study_log is None else study_log.batch)
     if summary is None:
         return False
     plots = [k for k, v in summary["plots"].items() if v == "written"]
@@ -97,7 +103,7 @@ def seeds(args) -> bool:
     vs_kw = seeds.parse_assignments(args.vs, "--vs")
     spec = seeds.study(args.learners, args.seed, args.chunk, set_kw, vs_kw, env=args.env)
     distributed(args)
-    if run_sweep(spec, args.out, "fqjax seeds") is None:
+    if run_sweep(spec, args.out, "fqjax seeds", getattr(args, "study_log", None)) is None:
         return False
     rep = seeds.report(args.out)
     files.write_json(Path(args.out, "report.json"), rep)

@@ -109,9 +109,12 @@ def run(args) -> int:
     """The whole command; returns its exit code."""
     out = Path(args.out)
     head = _resume_point(args, out)
-    env, config, params, pilot = _setup(args, None if head is None else head["extra"])
+    saved = None if head is None else head["extra"]
+    env, config, params, pilot = _setup(args, saved)
+    trackers = _open_trackers(args, out, env, config, params, saved)
     extra = {"flags": checkpoints.as_json(run_flags(args)), "config": dataclasses.asdict(config),
-             "pilot": None if pilot is None else dataclasses.asdict(pilot)}
+             "pilot": None if pilot is None else dataclasses.asdict(pilot),
+             "trackers": {t.name: t.ident() for t in trackers}}
     ckpt = checkpoints.Checkpoint(out, args.checkpoint_every, checkpoints.as_json(extra))
     ckpt.resumed_blocks = 0 if head is None else int(head["blocks_done"])
     camera = (f", camera={'on' if bool(params.env.camera) else 'off'}"
@@ -124,7 +127,40 @@ def run(args) -> int:
     if head is not None:
         print(f"resuming the run in {out}/ from its checkpoint: {head['blocks_done']} of "
               f"{config.blocks} blocks done", flush=True)
-    result, wall = _train(args, env, config, params, ckpt)
+    try:
+        _run(args, out, env, config, params, pilot, ckpt, trackers)
+    except BaseException:
+        for t in trackers:
+            t.close(failed=True)
+        raise
+    for t in trackers:
+        t.close()
+    return 0
+
+
+def _open_trackers(args, out, env, config, params, saved):
+    """The ``--log`` trackers, the run's params logged (a resumed run reopens its own)."""
+    if not getattr(args, "log", None):
+        return []
+    from fqjax.log import open_trackers
+    resume = (saved or {}).get("trackers") or {}
+    trackers = open_trackers(args.log, out, tracking_uri=args.tracking_uri,
+                             run_name=f"train {env.name} seed {args.seed}", resume=resume)
+    for t in trackers:
+        if t.name not in resume:
+            t.log_run(config, params, env, learners=args.learners, seed=args.seed,
+                      stepping=args.stepping, command=_command(args))
+    return trackers
+
+
+def _command(args) -> str:
+    return "fqjax " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
+
+
+def _run(args, out, env, config, params, pilot, ckpt, trackers):
+    """Trains, tests, prints and writes every output (and the report with --report);
+    the trackers get every block, the test's rates and the outputs."""
+    result, wall = _train(args, env, config, params, ckpt, trackers)
     t1 = time.perf_counter()
     test_pay, test_suc = evaluate(result)
     test_s = time.perf_counter() - t1
@@ -141,12 +177,21 @@ def run(args) -> int:
     written += _figures(out, result, env, figures, rep, args.learners)
     files_s = time.perf_counter() - t3
     rest = test_s + stats_s + files_s
+    if getattr(args, "report", False):
+        from fqjax.app.report import write_report
+        t4 = time.perf_counter()
+        path = write_report(out)
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, "
+              f"{time.perf_counter() - t4:.1f} s)")
+    rate, lo, hi = figures["both_ci"]
+    for t in trackers:
+        t.log_summary({"test_success": rate, "test_success_lo": lo, "test_success_hi": hi})
+        t.log_outputs(out)
     ckpt.remove()               # every output is written: the run is finished
     print(f"wrote {', '.join(written)} to {out}/")
     print(f"time: training {wall:.1f} s; greedy test {test_s:.1f} s, statistics {stats_s:.1f} s, "
           f"files and plots {files_s:.1f} s (together {rest:.1f} s, {100 * rest / wall:.0f}% "
           f"of the training)")
-    return 0
 
 
 def _setup(args, saved=None):
@@ -212,11 +257,16 @@ def _progress(config, done: int = 0):
     return progress, (bar.close if bar is not None else (lambda: None))
 
 
-def _train(args, env, config, params, ckpt=None):
+def _train(args, env, config, params, ckpt=None, trackers=()):
     """Trains the learners; the greedy test's program and the figures' rollout compile
     in background threads meanwhile (they would otherwise follow the run). Returns
     (Result, training wall time)."""
-    progress, close = _progress(config, ckpt.resumed_blocks if ckpt is not None else 0)
+    show, close = _progress(config, ckpt.resumed_blocks if ckpt is not None else 0)
+
+    def progress(block, out):
+        show(block, out)
+        for t in trackers:
+            t(block, out)
     t0 = time.perf_counter()
     warm = [warm_evaluate((config, env, args.learners,
                            broadcast_params(params, args.learners, env))),
@@ -296,8 +346,7 @@ def _summary(args, env, config, params, figures, rep, wall, test_s, stats_s, ste
     """summary.json: the command, versions, settings, the test's rates, the times."""
     block_pay, both_ci = figures["block_pay"], figures["both_ci"]
     return {
-        "command": "fqjax " + " ".join(sys.argv[1:]) if args.argv is None else
-        "fqjax " + " ".join(args.argv),
+        "command": _command(args),
         "versions": {"fqjax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__},
         "representative": rep,
         "learners": args.learners, "seed": args.seed, "env": spec(env),

@@ -79,17 +79,15 @@ class QueueRun:
             trials = self._trials_done(done, slot, t)
             now = blocks if finished else (self.first + int(trials.min())) \
                 // self.config.trials_per_block
+            if callback is not None:     # before the checkpoint, as in lockstep
+                for b in range(reported, now):
+                    callback(b, self._block(record, lanes, b))
+            reported = now
             if checkpoint is not None and (stop() or any(checkpoint.due(b, blocks) for b in
                                                          range(saved + 1, now + 1))):
                 checkpoint.save(now, self._loop_arrays(lanes, record, nxt))
                 saved = now
-            if callback is not None:
-                for b in range(reported, now):
-                    callback(b, self._block(record, lanes, b))
-            reported = now
             if stop():               # Ctrl-C (only with a checkpoint): saved, then stop
-                if saved != now:
-                    checkpoint.save(now, self._loop_arrays(lanes, record, nxt))
                 raise checkpoint.interrupted(now, blocks)
             if finished:
                 #: lane-steps run (live or not): ticks x lanes, summed over the devices

@@ -96,7 +96,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
         once). If the folder holds a checkpoint of this run (the same key, config,
         params, learners, env and stepping), training resumes from it, bit for bit as
         if never stopped; another run's is refused. Callbacks come for the blocks
-        run in this call. The checkpoint of a finished run stays: calling again
+        run in this call (each before its checkpoint, so a kill between the two repeats
+        a block's callback on resume, never skips it). The checkpoint of a finished run stays: calling again
         returns the same Result after the best-FCS pick.
       checkpoint_every: blocks between checkpoints (0: only after the last block and
         on Ctrl-C).
@@ -266,14 +267,11 @@ def _run_blocks(parts, bounds, config: Config, done: int, outs, callback, ckpt=N
         if b < config.blocks - 1:
             out = out._replace(winners=None)  # only the last block's FCSs are kept
         outs.append(out)
-        saved = ckpt is not None and (ckpt.due(b + 1, config.blocks) or stop())
-        if saved:
+        if callback is not None:     # before the checkpoint: a kill between the two
+            callback(b, out)         # repeats this block's callback, never skips it
+        if ckpt is not None and (ckpt.due(b + 1, config.blocks) or stop()):
             _save_lockstep(ckpt, parts, bounds, outs, b + 1, b == config.blocks - 1)
-        if callback is not None:
-            callback(b, out)
         if stop():                   # Ctrl-C (only with a checkpoint): saved, then stop
-            if not saved:
-                _save_lockstep(ckpt, parts, bounds, outs, b + 1, b == config.blocks - 1)
             raise ckpt.interrupted(b + 1, config.blocks)
     return parts, outs
 

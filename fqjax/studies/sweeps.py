@@ -367,16 +367,17 @@ def _open_folder(out: Path, sweep: Sweep, count: int):
                 stale.unlink()
 
 
-def _run_chunk(path, sweep: Sweep, learners, config, cols, points, trainer_chunk) -> int:
-    """Trains and tests one chunk of learners, writes its file; returns its steps.
+def _run_chunk(path, sweep: Sweep, learners, config, cols, points, trainer_chunk):
+    """Trains and tests one chunk of learners, writes its file; returns (its steps, its
+    learners' block means of payoff and success and their test outcomes).
     Every chunk is padded to one shape: one compiled program per group."""
     r = train(sweep.seed, config, stack_params(sweep, learners), len(learners),
               env=sweep.env, learner_ids=[s for _, s in learners],
               chunk_size=trainer_chunk, pad_to=trainer_chunk)
     _, suc = evaluate(r, chunk_size=trainer_chunk)
-    tables.write_chunk(path, cols, points, learners, r.block_mean("payoff"),
-                       r.block_mean("success"), suc.all(axis=1))
-    return int(r.steps.sum())
+    pay, succ, both = r.block_mean("payoff"), r.block_mean("success"), suc.all(axis=1)
+    tables.write_chunk(path, cols, points, learners, pay, succ, both)
+    return int(r.steps.sum()), (pay, succ, both)
 
 
 def _manifest(sweep: Sweep, work, count: int, started: float) -> dict:
@@ -392,7 +393,7 @@ def _manifest(sweep: Sweep, work, count: int, started: float) -> dict:
         "started": started}
 
 
-def run(sweep: Sweep, out, progress=None, process=None):
+def run(sweep: Sweep, out, progress=None, process=None, on_chunk=None):
     """Runs (or resumes) ``sweep`` into folder ``out``; returns the results table path.
 
     Finished chunks (files in ``out/chunks``) are checked and reused, never
@@ -401,7 +402,9 @@ def run(sweep: Sweep, out, progress=None, process=None):
     into the shared folder; whichever process finds every chunk done merges the
     tables (the merge is a pure function of the chunk files), the others return
     None. ``progress(units_done, units, learners, live_steps)`` is called after
-    each chunk (``live_steps`` 0 for a reused chunk).
+    each chunk (``live_steps`` 0 for a reused chunk); ``on_chunk(units_done,
+    config_index, block_payoff [n, blocks], block_success [n, blocks], test_success
+    [n])`` after each chunk trained here (the trackers' per-chunk metrics).
     """
     import jax
     index, count = _process() if process is None else process
@@ -418,8 +421,10 @@ def run(sweep: Sweep, out, progress=None, process=None):
         if n % count != index:
             continue
         path = tables.chunk_path(out, g, c)
-        steps = 0 if path.exists() else _run_chunk(path, sweep, learners, config, cols,
-                                                   points, trainer_chunk)
+        steps, got = (0, None) if path.exists() else _run_chunk(
+            path, sweep, learners, config, cols, points, trainer_chunk)
+        if on_chunk is not None and got is not None:
+            on_chunk(n + 1, g, *got)
         if progress is not None:
             progress(n + 1, len(work), len(learners), steps)
     if any(not tables.chunk_path(out, g, c).exists() for g, c, _, _ in work):

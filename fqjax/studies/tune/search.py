@@ -51,7 +51,14 @@ def _log_batch(spec: Tune, study, entries, results, seconds, log):
            if best else ""))
 
 
-def _search(spec: Tune, study, owner, embedded: bool, heartbeat, log):
+def best_value(spec: Tune, study):
+    """The best value of the configurations told so far (None before any)."""
+    from optuna.trial import TrialState
+    values = [t.value for t in finished(spec, study).values() if t.state == TrialState.COMPLETE]
+    return max(values, default=None)
+
+
+def _search(spec: Tune, study, owner, embedded: bool, heartbeat, log, on_batch=None):
     """Claims batches of configurations until none is left, runs and tells each."""
     dists = distributions(spec)
     pruning = spec.pruner != "none"
@@ -68,15 +75,19 @@ def _search(spec: Tune, study, owner, embedded: bool, heartbeat, log):
         if heartbeat:
             heartbeat.clear()
         _log_batch(spec, study, entries, results, time.perf_counter() - t0, log)
+        if on_batch is not None:
+            on_batch({k: results[k] for _, k, _ in entries}, best_value(spec, study))
 
 
-def run(spec: Tune, out, storage: str | None = None, log=None):
+def run(spec: Tune, out, storage: str | None = None, log=None, on_batch=None):
     """Runs (or resumes, or joins) the search of ``spec`` into folder ``out``; returns
     the summary (``out/summary.json``), or None when configurations are still
     running in other processes (the last process to finish writes the outputs).
 
     ``storage``: an Optuna RDB URL (``postgresql://...``) shared by the processes of
-    several hosts; default ``out/study.db`` (SQLite). ``log(line)`` gets progress.
+    several hosts; default ``out/study.db`` (SQLite). ``log(line)`` gets progress;
+    ``on_batch({configuration: its result, e.g. {"value": ...} or {"pruned_at": ...}},
+    best value so far)`` each batch run here (the trackers' metrics).
     """
     require_optuna()
     log = log or (lambda line: None)
@@ -94,7 +105,7 @@ def run(spec: Tune, out, storage: str | None = None, log=None):
                 study, embedded, where = open_study(spec, out, storage)
             if not embedded:
                 heartbeat = claims.Heartbeat(study._storage)
-            _search(spec, study, owner, embedded, heartbeat, log)
+            _search(spec, study, owner, embedded, heartbeat, log, on_batch)
             done = finished(spec, study)
             if len(done) < spec.trials:
                 log(f"{spec.trials - len(done)} configuration(s) still run in other processes; "
@@ -108,9 +119,9 @@ def run(spec: Tune, out, storage: str | None = None, log=None):
         owner.close()
 
 
-def tune(file, out, storage: str | None = None, log=None):
+def tune(file, out, storage: str | None = None, log=None, on_batch=None):
     """Runs (or resumes, or joins) a tune file (a path, or a parsed :class:`Tune`) into
     ``out``; returns the summary dict, or None while other processes still run
     configurations. See :func:`run`."""
     spec = file if isinstance(file, Tune) else load(file)
-    return run(spec, out, storage, log)
+    return run(spec, out, storage, log, on_batch)
