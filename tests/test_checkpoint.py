@@ -66,7 +66,7 @@ def test_resume_is_bit_identical(tmp_path, monkeypatch, env_name, stepping):
     monkeypatch.setattr(queue, "SEGMENT_TICKS", 25)    # lanes: checkpoints between blocks
     with pytest.raises(_Stop):
         fqjax.train(5, config, num_learners=N, checkpoint=tmp_path, callback=_stop_after(1),
-                    **kw)
+                    checkpoint_every=1, **kw)
     done = checkpoints.read(tmp_path)[0]["blocks_done"]
     assert 1 <= done < config.blocks
     seen = []
@@ -97,7 +97,7 @@ def test_another_runs_checkpoint_is_refused(tmp_path):
     fqjax.train(5, CFG, num_learners=N, checkpoint=lanes, stepping="lanes")
     with pytest.raises(fqjax.CheckpointError, match="layout.lanes: 128 there, 32 here"):
         fqjax.train(5, CFG, num_learners=N, checkpoint=lanes, stepping="lanes", lanes=32)
-    with pytest.raises(ValueError, match="checkpoint_every must be a whole number >= 0"):
+    with pytest.raises(ValueError, match="checkpoint_every must be None or a whole number >= 0"):
         fqjax.train(5, CFG, num_learners=N, checkpoint=tmp_path, checkpoint_every=-1)
     with pytest.raises(TypeError, match="checkpoint must be a folder"):
         fqjax.train(5, CFG, num_learners=N, checkpoint=3)
@@ -111,13 +111,18 @@ def test_a_damaged_checkpoint_is_named(tmp_path):
         fqjax.train(5, CFG, num_learners=N, checkpoint=tmp_path)
 
 
-def test_checkpoint_every(tmp_path):
+@pytest.mark.parametrize("kw,want", [({"every": 2}, [2, 4, 5]), ({"every": 0}, [5]),
+                                     ({"seconds": 0.0}, [1, 2, 3, 4, 5]),
+                                     ({"seconds": 1e9}, [5])])
+def test_checkpoint_every(tmp_path, kw, want):
+    """Every N blocks, only at the end, or (the default) once ``seconds`` have passed:
+    always after the last block."""
     writes = []
-    ckpt = fqjax.Checkpoint(tmp_path, every=2)
+    ckpt = fqjax.Checkpoint(tmp_path, **kw)
     real = ckpt.save
     ckpt.save = lambda done, arrays: (writes.append(done), real(done, arrays))
     fqjax.train(5, CFG.replace(blocks=5), num_learners=N, checkpoint=ckpt)
-    assert writes == [2, 4, 5]                 # every 2 blocks, and after the last
+    assert writes == want
 
 
 def test_full_disk_keeps_the_last_checkpoint(tmp_path, monkeypatch):
@@ -133,7 +138,7 @@ def test_full_disk_keeps_the_last_checkpoint(tmp_path, monkeypatch):
     monkeypatch.setattr(files, "_open", _Disk(disk.written + 100).open)
     with pytest.raises(OSError, match=r"could not write the checkpoint .*checkpoint.npz "
                                       r"\(No space left on device\)"):
-        fqjax.train(5, CFG, num_learners=N, checkpoint=folder)
+        fqjax.train(5, CFG, num_learners=N, checkpoint=folder, checkpoint_every=1)
     assert checkpoints.read(folder)[0]["blocks_done"] == 1
     assert not [p for p in folder.iterdir() if p.name != checkpoints.FILE]
     monkeypatch.setattr(files, "_open", open)
@@ -143,7 +148,7 @@ def test_full_disk_keeps_the_last_checkpoint(tmp_path, monkeypatch):
 # --- fqjax train --out DIR ----------------------------------------------------------
 
 FLAGS = ["train", "--learners", "24", "--blocks", "4", "--trials-per-block", "2",
-         "--seed", "3"]
+         "--seed", "3", "--checkpoint-every", "1"]
 OUTPUTS = ("blocks.csv", "trials.csv", "rules_population.csv", "fcs.json")
 
 
@@ -249,7 +254,7 @@ def test_ctrl_c_saves_a_checkpoint_and_says_how_to_resume(tmp_path, cli_referenc
              "    if done == 1: print('SAVED', flush=True); time.sleep(2)\n"
              "t._save_lockstep = slow")
     proc = _subprocess(folder, patch=patch)
-    for line in proc.stdout:
+    for line in proc.stdout:                   # (FLAGS save every block)
         if line.startswith("SAVED"):
             break
     proc.send_signal(signal.SIGINT)

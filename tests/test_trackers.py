@@ -211,7 +211,8 @@ def test_a_missing_tracker_names_its_install_line(monkeypatch, tmp_path, capsys)
     assert "--tracking-uri is for --log mlflow" in capsys.readouterr().err
 
 
-FLAGS = ["train", "--learners", "24", "--blocks", "4", "--trials-per-block", "2", "--seed", "3"]
+FLAGS = ["train", "--learners", "24", "--blocks", "4", "--trials-per-block", "2", "--seed", "3",
+         "--checkpoint-every", "1"]
 
 
 def test_cli_logs_to_every_tracker(tmp_path, monkeypatch):

@@ -44,9 +44,10 @@ def _train_parser(sub):
                    help="with --stepping lanes: learners stepped at once per device (128)")
     t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a param, e.g. --set nu=50 --set env.fov=0.6")
-    t.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
-                   help="save the run in --out every N blocks (default 1; 0: only after the "
-                        "last block and on Ctrl-C); the same command on a folder holding an "
+    t.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                   help="save the run in --out every N blocks (default: after a block once "
+                        "a minute has passed since the last save; 0: only after the last "
+                        "block and on Ctrl-C); the same command on a folder holding an "
                         "unfinished run resumes it, bit for bit")
     return t
 

@@ -88,7 +88,7 @@ def run_flags(args) -> dict:
 def _resume_point(args, out: Path):
     """The checkpoint ``out`` holds for these flags (its header), or None; an unfinished
     run of other flags is refused, naming them."""
-    if args.checkpoint_every < 0:
+    if args.checkpoint_every is not None and args.checkpoint_every < 0:
         raise ValueError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     got = checkpoints.read(out)
     if got is None:

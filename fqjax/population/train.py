@@ -39,7 +39,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
           chunk_size: int | None = None, pad_to: int | None = None,
           callback: Callable[[int, BlockOutput], None] | None = None,
           init: Result | None = None, stepping: str = "lockstep",
-          lanes: int | None = None, checkpoint=None, checkpoint_every: int = 1) -> Result:
+          lanes: int | None = None, checkpoint=None,
+          checkpoint_every: int | None = None) -> Result:
     """Runs the paper's protocol for ``num_learners`` learners; returns a :class:`Result`.
 
     Args:
@@ -90,8 +91,9 @@ def train(key, config: Config | None = None, params: Params | None = None,
         (docs/speed.md). Callbacks come once every
         learner has finished the block.
       checkpoint: a folder (or a :class:`fqjax.Checkpoint`) to save the run in as it
-        goes (:mod:`fqjax.results.checkpoint`): after every ``checkpoint_every``
-        blocks, after the last one, and on Ctrl-C (the first one lets the current
+        goes (:mod:`fqjax.results.checkpoint`): after a block once a minute has
+        passed since the last save (or every ``checkpoint_every`` blocks), after the
+        last block, and on Ctrl-C (the first one lets the current
         block finish, saves and raises :class:`fqjax.Interrupted`; a second stops at
         once). If the folder holds a checkpoint of this run (the same key, config,
         params, learners, env and stepping), training resumes from it, bit for bit as
@@ -99,8 +101,8 @@ def train(key, config: Config | None = None, params: Params | None = None,
         run in this call (each before its checkpoint, so a kill between the two repeats
         a block's callback on resume, never skips it). The checkpoint of a finished run stays: calling again
         returns the same Result after the best-FCS pick.
-      checkpoint_every: blocks between checkpoints (0: only after the last block and
-        on Ctrl-C).
+      checkpoint_every: blocks between checkpoints (default None: once a minute; 0:
+        only after the last block and on Ctrl-C).
     """
     if stepping not in ("lockstep", "lanes"):
         raise ValueError(f"stepping must be 'lockstep' or 'lanes', got {stepping!r}")

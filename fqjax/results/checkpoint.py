@@ -48,6 +48,8 @@ from fqjax.version import __version__
 FORMAT = "fqjax-checkpoint"
 VERSION = 1
 FILE = "checkpoint.npz"
+#: ``Checkpoint(every=None)``: save once this many seconds have passed since the last.
+DEFAULT_SECONDS = 60.0
 
 
 class CheckpointError(ValueError):
@@ -125,15 +127,26 @@ class Checkpoint:
 
     Args:
       folder: the checkpoint's folder (made if missing); its file is ``FILE``.
-      every: save after every ``every`` blocks (and after the last block); 0 saves
-        only on Ctrl-C and after the last block.
+      every: save after every ``every`` blocks; None (the default): after the first
+        block that ends ``seconds`` or more after the last save (or the run's start),
+        so that a save's cost (measured: 0.08 s for 10,000 chase-ball learners, 8.8%
+        of a 0.92 s block; docs/checkpoints.md) stays a small share of any run; 0:
+        only on Ctrl-C. Every run also saves after its last block.
+      seconds: the interval of ``every=None``.
       extra: JSON the caller stores in the header (``fqjax train``: its arguments).
     """
 
-    def __init__(self, folder, every: int = 1, extra: dict | None = None):
-        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 0:
-            raise ValueError(f"checkpoint_every must be a whole number >= 0, got {every!r}")
-        self.folder, self.every, self.extra = Path(folder), int(every), extra
+    def __init__(self, folder, every: int | None = None, extra: dict | None = None,
+                 seconds: float = DEFAULT_SECONDS):
+        if every is not None and (isinstance(every, bool) or not isinstance(
+                every, (int, np.integer)) or every < 0):
+            raise ValueError(f"checkpoint_every must be None or a whole number >= 0, got "
+                             f"{every!r}")
+        if not (isinstance(seconds, (int, float)) and seconds >= 0):
+            raise ValueError(f"seconds must be a number >= 0, got {seconds!r}")
+        self.folder, self.extra = Path(folder), extra
+        self.every = None if every is None else int(every)
+        self.seconds, self._since = float(seconds), time.monotonic()
         self.path = self.folder / FILE
         self.fingerprint = None
         self.writes, self.write_s = 0, 0.0   # saves made and their time (fqjax bench)
@@ -141,13 +154,17 @@ class Checkpoint:
 
     def due(self, blocks_done: int, blocks: int) -> bool:
         """Whether to save once ``blocks_done`` of ``blocks`` are done."""
-        return blocks_done == blocks or (self.every > 0 and blocks_done % self.every == 0)
+        if blocks_done == blocks:
+            return True
+        if self.every is None:
+            return time.monotonic() - self._since >= self.seconds
+        return self.every > 0 and blocks_done % self.every == 0
 
     def resume(self, fp: dict):
         """Binds the run's fingerprint; returns (blocks done, arrays) of a matching
         checkpoint, or None if the folder has none. Raises :class:`CheckpointError` if
         it holds another run's."""
-        self.fingerprint = fp
+        self.fingerprint, self._since = fp, time.monotonic()
         for stale in self.folder.glob(f".{FILE}.*"):   # a killed writer's temporary file
             stale.unlink(missing_ok=True)
         got = read(self.folder)
@@ -180,6 +197,7 @@ class Checkpoint:
                           "resumed from its last checkpoint once the cause is fixed") from err
         self.writes += 1
         self.write_s += time.perf_counter() - t0
+        self._since = time.monotonic()
 
     def remove(self) -> None:
         """Deletes the checkpoint (``fqjax train`` once every output is written)."""
@@ -192,7 +210,7 @@ class Checkpoint:
                            f"fqjax.train(..., checkpoint={str(self.folder)!r})) to resume")
 
 
-def as_checkpoint(checkpoint, every: int) -> Checkpoint | None:
+def as_checkpoint(checkpoint, every: int | None) -> Checkpoint | None:
     """``train``'s ``checkpoint=`` argument (None, a folder or a :class:`Checkpoint`)."""
     if checkpoint is None or isinstance(checkpoint, Checkpoint):
         return checkpoint
