@@ -8,6 +8,9 @@ the file), checks that the three runs' results are bit-identical, and prints a t
 The tasks run in separate processes, one after the other::
 
     python sweeps/checkpoint_cost.py --out docs/checkpoint_cost.json
+    python sweeps/checkpoint_cost.py --writers --tasks --out docs/checkpoint_writers.json
+
+(``--writers``: fqjax's writer against orbax-checkpoint's on the same arrays.)
 """
 from __future__ import annotations
 
@@ -92,12 +95,56 @@ def one(task: str, learners: int, stepping: str, protocol: dict):
                           machine=fqjax.machine_facts(), rows=rows)))
 
 
+def writers(learners: int, trials: int = 300, rules: int = 27, commands: int = 6,
+            repeats: int = 5):
+    """A chase-ball-sized checkpoint (every trial's payoff, success and steps, and the
+    learner state) written by fqjax's writer (``np.savez`` through its atomic
+    temporary-file-and-rename) and by orbax-checkpoint (a brax dependency, so already
+    installed); their median times over ``repeats`` saves."""
+    import os
+
+    import numpy as np
+    import orbax.checkpoint as ocp
+
+    from fqjax import files
+    rng = np.random.default_rng(0)
+    n, m, k = learners, rules, commands
+    arrays = {"payoff": rng.random((n, trials), np.float32),
+              "success": rng.random((n, trials)) < 0.1,
+              "steps": rng.integers(0, 200, (n, trials), dtype=np.int32),
+              **{f"state.{f}": rng.random((n, m, k), np.float32) for f in ("q", "dq", "fitness")},
+              "state.winners": rng.integers(0, k, (n, m), dtype=np.uint8),
+              "state.fired": rng.random((n, m), np.float32)}
+    folder = tempfile.mkdtemp(prefix="fqjax-writers-")
+
+    def ours(i):
+        with files.atomic_path(os.path.join(folder, "c.npz")) as tmp:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+    saver = ocp.StandardCheckpointer()
+
+    def orbax(i):
+        saver.save(os.path.join(folder, f"orbax{i}"), arrays)
+        saver.wait_until_finished()
+    out = {"megabytes": sum(a.nbytes for a in arrays.values()) / 1e6}
+    for name, fn in (("npz", ours), ("orbax", orbax)):
+        times = []
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            fn(i)
+            times.append(time.perf_counter() - t0)
+        out[f"{name}_s"] = sorted(times)[len(times) // 2]
+    return out
+
+
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", nargs="+", default=list(TASKS))
     ap.add_argument("--steppings", nargs="+", default=["lockstep", "lanes"])
     ap.add_argument("--learners", type=int, default=10_000)
     ap.add_argument("--out", default=None, help="JSON output")
+    ap.add_argument("--writers", action="store_true",
+                    help="also time fqjax's .npz writer against orbax-checkpoint's")
     ap.add_argument("--tiny", action="store_true", help="a seconds-long run of the same code")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     return ap.parse_args(argv)
@@ -109,8 +156,14 @@ def main(argv=None):
         one(**json.loads(args.child))
         return
     if args.tiny:
-        args.tasks, args.learners = ["chase_ball"], 16
+        args.tasks, args.learners, args.writers = ["chase_ball"], 16, True
     results = []
+    if args.writers:
+        w = writers(args.learners)
+        results.append({"writers": w, "learners": args.learners})
+        print(f"a {w['megabytes']:.1f} MB checkpoint ({args.learners} chase-ball learners, 300 "
+              f"trials): np.savez + atomic rename {w['npz_s']:.3f} s, orbax-checkpoint "
+              f"{w['orbax_s']:.3f} s (medians of 5)", flush=True)
     for task in args.tasks:
         protocol = dict(TASKS.get(task, {}))
         if args.tiny:

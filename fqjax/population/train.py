@@ -199,7 +199,8 @@ def _resumed_lockstep(ckpt, resumed, config: Config, n: int):
     if done < config.blocks:
         return done, [BlockOutput(*hist, None)], state
     head = BlockOutput(*(h[:, :-tpb] for h in hist), None)     # the last block apart,
-    last = BlockOutput(*(h[:, -tpb:] for h in hist), data["winners"])  # with its FCSs
+    last = BlockOutput(*(h[:, -tpb:] for h in hist),                    # with its FCSs
+                       data["winners"].astype(np.int32))
     return done, [head, last], state
 
 
@@ -210,8 +211,8 @@ def _save_lockstep(ckpt, parts, bounds, outs, blocks_done: int, last_block: bool
               for name in ("payoff", "success", "steps")}
     arrays.update({f"state.{f}": np.asarray(getattr(state, f))
                    for f in ("q", "dq", "fitness", "winners", "fired")})
-    if last_block:
-        arrays["winners"] = outs[-1].winners
+    if last_block:                   # the last block's FCSs (for the best-FCS pick), as
+        arrays["winners"] = outs[-1].winners.astype(np.uint8)  # the state keeps them (K <= 255)
     ckpt.save(blocks_done, arrays)
 
 
