@@ -38,56 +38,31 @@ def _digest(r) -> str:
 def one(task: str, learners: int, stepping: str, protocol: dict):
     """In a child process: one JSON line."""
     import fqjax
-    from fqjax.population import train as train_module
-    from fqjax.population.queue import QueueRun
     env = fqjax.make_env(task)
     selection = "paper" if task == "chase_ball" else "optimistic"
     config = fqjax.default_config(env, selection=selection, **protocol)
     params = fqjax.default_params(config, env)
-    saves = []
-
-    def timed(fn):
-        def wrapper(*a, **k):
-            t0 = time.perf_counter()
-            out = fn(*a, **k)
-            saves.append(time.perf_counter() - t0)
-            return out
-        return wrapper
-    train_module._save_lockstep = timed(train_module._save_lockstep)
-    real_loop = QueueRun._loop_arrays
-    loop_s = []
-
-    def loop_arrays(self, *a):
-        t0 = time.perf_counter()
-        out = real_loop(self, *a)
-        loop_s.append(time.perf_counter() - t0)
-        return out
-    QueueRun._loop_arrays = loop_arrays
 
     def run(every):
+        """One training run; ``every``: "off", a block count, or "default"."""
         stamps = [time.perf_counter()]
-        kw = {} if every == "off" else {"checkpoint": tempfile.mkdtemp(prefix="fqjax-ck-"),
-                                       **({} if every == "default" else
-                                          {"checkpoint_every": every})}
-        saves.clear(), loop_s.clear()
-        ckpt = kw.get("checkpoint")
-        if ckpt is not None:
-            kw["checkpoint"] = fqjax.Checkpoint(ckpt, **({} if every == "default" else
-                                                          {"every": every}))
+        ckpt = None
+        if every != "off":
+            folder = tempfile.mkdtemp(prefix="fqjax-ck-")
+            ckpt = fqjax.Checkpoint(folder) if every == "default" else \
+                fqjax.Checkpoint(folder, every=every)
         t0 = time.perf_counter()
-        r = fqjax.train(0, config, params, learners, env, stepping=stepping,
-                        callback=lambda b, o: stamps.append(time.perf_counter()), **kw)
+        r = fqjax.train(0, config, params, learners, env, stepping=stepping, checkpoint=ckpt,
+                        callback=lambda b, o: stamps.append(time.perf_counter()))
         wall = time.perf_counter() - t0
         blocks = [b - a for a, b in zip(stamps, stamps[1:])]
-        c = kw.get("checkpoint")
-        cost = (sum(saves) if stepping == "lockstep" else
-                (c.write_s + sum(loop_s)) if c is not None else 0.0)
-        size = Path(c.path).stat().st_size if c is not None else 0
+        saves = 0 if ckpt is None else ckpt.writes
+        cost = 0.0 if ckpt is None else ckpt.write_s          # gathering + writing
         return dict(every=every, wall_s=wall, block_s=sorted(blocks)[len(blocks) // 2],
-                    blocks=len(blocks), checkpoints=0 if c is None else c.writes,
-                    checkpoint_s=cost, per_checkpoint_s=cost / max(1, 0 if c is None else
-                                                                    c.writes),
-                    bytes=size, digest=_digest(r))
+                    blocks=len(blocks), checkpoints=saves, checkpoint_s=cost,
+                    per_checkpoint_s=cost / max(1, saves),
+                    bytes=0 if ckpt is None else Path(ckpt.path).stat().st_size,
+                    digest=_digest(r))
 
     fqjax.train(0, config, params, learners, env, stepping=stepping)     # compiles
     rows = [run("off"), run(1), run("default")]
@@ -98,15 +73,15 @@ def one(task: str, learners: int, stepping: str, protocol: dict):
 def writers(learners: int, trials: int = 300, rules: int = 27, commands: int = 6,
             repeats: int = 5):
     """A chase-ball-sized checkpoint (every trial's payoff, success and steps, and the
-    learner state) written by fqjax's writer (``np.savez`` through its atomic
-    temporary-file-and-rename) and by orbax-checkpoint (a brax dependency, so already
+    learner state) written by ``fqjax.Checkpoint.save`` (``np.savez`` through the
+    project's atomic temporary-file-and-rename) and by orbax-checkpoint (a brax dependency, so already
     installed); their median times over ``repeats`` saves."""
     import os
 
     import numpy as np
     import orbax.checkpoint as ocp
 
-    from fqjax import files
+    import fqjax
     rng = np.random.default_rng(0)
     n, m, k = learners, rules, commands
     arrays = {"payoff": rng.random((n, trials), np.float32),
@@ -117,10 +92,10 @@ def writers(learners: int, trials: int = 300, rules: int = 27, commands: int = 6
               "state.fired": rng.random((n, m), np.float32)}
     folder = tempfile.mkdtemp(prefix="fqjax-writers-")
 
+    checkpoint = fqjax.Checkpoint(folder)
+
     def ours(i):
-        with files.atomic_path(os.path.join(folder, "c.npz")) as tmp:
-            with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
+        checkpoint.save(1, arrays)
     saver = ocp.StandardCheckpointer()
 
     def orbax(i):

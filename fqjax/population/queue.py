@@ -85,7 +85,7 @@ class QueueRun:
             reported = now
             if checkpoint is not None and (stop() or any(checkpoint.due(b, blocks) for b in
                                                          range(saved + 1, now + 1))):
-                checkpoint.save(now, self._loop_arrays(lanes, record, nxt))
+                checkpoint.save(now, lambda: self._loop_arrays(lanes, record, nxt))
                 saved = now
             if stop():               # Ctrl-C (only with a checkpoint): saved, then stop
                 raise checkpoint.interrupted(now, blocks)

@@ -206,14 +206,16 @@ def _resumed_lockstep(ckpt, resumed, config: Config, n: int):
 
 def _save_lockstep(ckpt, parts, bounds, outs, blocks_done: int, last_block: bool):
     """A lockstep checkpoint after ``blocks_done`` blocks (``outs``: every block's output)."""
-    state = _host_state(parts, bounds)
-    arrays = {name: np.concatenate([getattr(o, name) for o in outs], axis=1)
-              for name in ("payoff", "success", "steps")}
-    arrays.update({f"state.{f}": np.asarray(getattr(state, f))
-                   for f in ("q", "dq", "fitness", "winners", "fired")})
-    if last_block:                   # the last block's FCSs (for the best-FCS pick), as
-        arrays["winners"] = outs[-1].winners.astype(np.uint8)  # the state keeps them (K <= 255)
-    ckpt.save(blocks_done, arrays)
+    def gather():
+        state = _host_state(parts, bounds)
+        arrays = {name: np.concatenate([getattr(o, name) for o in outs], axis=1)
+                  for name in ("payoff", "success", "steps")}
+        arrays.update({f"state.{f}": np.asarray(getattr(state, f))
+                       for f in ("q", "dq", "fitness", "winners", "fired")})
+        if last_block:               # the last block's FCSs (for the best-FCS pick), as the
+            arrays["winners"] = outs[-1].winners.astype(np.uint8)  # state keeps them (K<=255)
+        return arrays
+    ckpt.save(blocks_done, gather)
 
 
 def _run_queue(root, config, params_host, ids, env, devices, state0, done, lanes, callback,

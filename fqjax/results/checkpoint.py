@@ -149,7 +149,8 @@ class Checkpoint:
         self.seconds, self._since = float(seconds), time.monotonic()
         self.path = self.folder / FILE
         self.fingerprint = None
-        self.writes, self.write_s = 0, 0.0   # saves made and their time (fqjax bench)
+        #: saves made, and their seconds (gathering the state included)
+        self.writes, self.write_s = 0, 0.0
         self.resumed_blocks = 0              # blocks done when this run resumed
 
     def due(self, blocks_done: int, blocks: int) -> bool:
@@ -180,10 +181,12 @@ class Checkpoint:
         self.resumed_blocks = int(head["blocks_done"])
         return self.resumed_blocks, data
 
-    def save(self, blocks_done: int, arrays: dict) -> None:
-        """Writes the checkpoint atomically. A failed write (a full disk) raises
-        OSError naming the file; the previous checkpoint stays whole."""
+    def save(self, blocks_done: int, arrays) -> None:
+        """Writes the checkpoint atomically; ``arrays``: a dict of arrays, or a function
+        that gathers it (timed with the write: :attr:`write_s`). A failed write (a full
+        disk) raises OSError naming the file; the previous checkpoint stays whole."""
         t0 = time.perf_counter()
+        arrays = arrays() if callable(arrays) else arrays
         head = {"format": FORMAT, "version": VERSION, "fqjax": __version__,
                 "run": self.fingerprint, "blocks_done": int(blocks_done), "extra": self.extra}
         arrays = dict(arrays, header=np.frombuffer(json.dumps(head).encode(), np.uint8))
