@@ -101,6 +101,11 @@ def test_another_runs_checkpoint_is_refused(tmp_path):
         fqjax.train(5, CFG, num_learners=N, checkpoint=tmp_path, checkpoint_every=-1)
     with pytest.raises(TypeError, match="checkpoint must be a folder"):
         fqjax.train(5, CFG, num_learners=N, checkpoint=3)
+    with pytest.raises(ValueError, match="checkpoint_every=2 applies with checkpoint=FOLDER"):
+        fqjax.train(5, CFG, num_learners=N, checkpoint_every=2)
+    with pytest.raises(ValueError, match=r"give it as Checkpoint\(folder, every=2\)"):
+        fqjax.train(5, CFG, num_learners=N, checkpoint=fqjax.Checkpoint(tmp_path),
+                    checkpoint_every=2)
 
 
 def test_a_damaged_checkpoint_is_named(tmp_path):

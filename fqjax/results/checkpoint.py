@@ -129,8 +129,8 @@ class Checkpoint:
       folder: the checkpoint's folder (made if missing); its file is ``FILE``.
       every: save after every ``every`` blocks; None (the default): after the first
         block that ends ``seconds`` or more after the last save (or the run's start),
-        so that a save's cost (measured: 0.08 s for 10,000 chase-ball learners, 8.8%
-        of a 0.92 s block; docs/checkpoints.md) stays a small share of any run; 0:
+        so that a save's cost (measured: 0.084 s for 10,000 chase-ball learners, 9%
+        of a 0.92 s block; docs/tracking.md) stays a small share of any run; 0:
         only on Ctrl-C. Every run also saves after its last block.
       seconds: the interval of ``every=None``.
       extra: JSON the caller stores in the header (``fqjax train``: its arguments).
@@ -215,6 +215,11 @@ class Checkpoint:
 
 def as_checkpoint(checkpoint, every: int | None) -> Checkpoint | None:
     """``train``'s ``checkpoint=`` argument (None, a folder or a :class:`Checkpoint`)."""
+    if isinstance(checkpoint, Checkpoint) and every is not None:
+        raise ValueError(f"checkpoint_every={every!r} with a fqjax.Checkpoint: give it as "
+                         f"Checkpoint(folder, every={every!r})")
+    if checkpoint is None and every is not None:
+        raise ValueError(f"checkpoint_every={every!r} applies with checkpoint=FOLDER only")
     if checkpoint is None or isinstance(checkpoint, Checkpoint):
         return checkpoint
     if not isinstance(checkpoint, (str, os.PathLike)):
