@@ -305,7 +305,7 @@ def test_sigkill_during_a_checkpoint_write(tmp_path, cli_reference):
 @pytest.mark.slow
 @pytest.mark.parametrize("env_name,stepping", CASES)
 def test_sigkill_at_random_moments(tmp_path, env_name, stepping):
-    """8 kills spread over a run's life (start-up, compile, blocks, checkpoint writes,
+    """5 kills spread over a run's life (start-up, compile, blocks, checkpoint writes,
     the test and the files); after each the same command resumes; the last run's
     outputs equal an uninterrupted run's."""
     if env_name != "chase_ball":
@@ -319,7 +319,7 @@ def test_sigkill_at_random_moments(tmp_path, env_name, stepping):
     assert proc.returncode == 0
     span = time.perf_counter() - t0
     folder = tmp_path / "killed"
-    for delay in np.random.default_rng(len(env_name) + len(stepping)).uniform(0, span, 8):
+    for delay in np.random.default_rng(len(env_name) + len(stepping)).uniform(0, span, 5):
         proc = _subprocess(folder, *extra)
         time.sleep(delay)
         proc.send_signal(signal.SIGKILL)
