@@ -21,15 +21,14 @@ from fqjax.defaults import default_params, derived_config
 from fqjax.env.protocol import check_fits
 from fqjax.env.registry import resolve, spec
 from fqjax.learner.protocol import best_trial
+from fqjax.learner.state import LearnerState
 from fqjax.population import devices as device_setup
 from fqjax.population.chunks import prepare
 from fqjax.population.evaluate import pick_by_retest
 from fqjax.population.layout import CHUNK_PER_DEVICE, chunks
 from fqjax.population.params import broadcast_params, check_count, check_learner_ids
 from fqjax.population.programs import BlockOutput
-from fqjax.population.queue import QueueRun
-from fqjax.learner.state import LearnerState
-from fqjax.population.queue import LANES_PER_DEVICE
+from fqjax.population.queue import LANES_PER_DEVICE, QueueRun
 from fqjax.results import checkpoint as checkpoints
 from fqjax.results.result import Result
 
@@ -93,14 +92,14 @@ def train(key, config: Config | None = None, params: Params | None = None,
       checkpoint: a folder (or a :class:`fqjax.Checkpoint`) to save the run in as it
         goes (:mod:`fqjax.results.checkpoint`): after a block once a minute has
         passed since the last save (or every ``checkpoint_every`` blocks), after the
-        last block, and on Ctrl-C (the first one lets the current
-        block finish, saves and raises :class:`fqjax.Interrupted`; a second stops at
-        once). If the folder holds a checkpoint of this run (the same key, config,
+        last block, and on Ctrl-C (the first one lets the current block finish, saves
+        and raises :class:`fqjax.Interrupted`; a second stops at once). If the folder holds a checkpoint of this run (the same key, config,
         params, learners, env and stepping), training resumes from it, bit for bit as
         if never stopped; another run's is refused. Callbacks come for the blocks
-        run in this call (each before its checkpoint, so a kill between the two repeats
-        a block's callback on resume, never skips it). The checkpoint of a finished run stays: calling again
-        returns the same Result after the best-FCS pick.
+        run in this call (each before its checkpoint, so a kill between the two
+        repeats a block's callback on resume, never skips it). The checkpoint of a
+        finished run stays: calling again returns the same Result after the best-FCS
+        pick.
       checkpoint_every: blocks between checkpoints (default None: once a minute; 0:
         only after the last block and on Ctrl-C).
     """
