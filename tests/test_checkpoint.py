@@ -303,11 +303,14 @@ def test_sigkill_during_a_checkpoint_write(tmp_path, cli_reference):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("env_name,stepping", CASES)
+@pytest.mark.parametrize("env_name,stepping", [("chase_ball", "lockstep"),
+                                               ("CartPole-v1", "lanes")])
 def test_sigkill_at_random_moments(tmp_path, env_name, stepping):
     """5 kills spread over a run's life (start-up, compile, blocks, checkpoint writes,
     the test and the files); after each the same command resumes; the last run's
-    outputs equal an uninterrupted run's."""
+    outputs equal an uninterrupted run's. Both steppings and both tasks, in two cases
+    (each case is about 2 minutes of the slow tier; the default suite's resume test
+    covers all four pairs)."""
     if env_name != "chase_ball":
         require("gymnax")
     extra = ["--stepping", stepping] + (["--env", env_name, "--selection", "optimistic",
