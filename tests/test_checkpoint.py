@@ -189,8 +189,8 @@ def test_cli_refuses_other_flags(tmp_path, capsys):
     assert "--checkpoint-every must be >= 0" in capsys.readouterr().err
 
 
-def fqjax_train_until(folder, block):
-    """``fqjax train FLAGS --out folder``, stopped by a callback after ``block``."""
+def fqjax_train_until(folder, block, *extra):
+    """``fqjax train FLAGS --out folder *extra``, stopped by a callback after ``block``."""
     from fqjax.app import train_command
     real = train_command._progress
 
@@ -204,7 +204,7 @@ def fqjax_train_until(folder, block):
         return callback, close
     train_command._progress = progress
     try:
-        main(FLAGS + ["--out", str(folder)])
+        main(FLAGS + ["--out", str(folder), *extra])
     finally:
         train_command._progress = real
 

@@ -211,8 +211,7 @@ def test_a_missing_tracker_names_its_install_line(monkeypatch, tmp_path, capsys)
     assert "--tracking-uri is for --log mlflow" in capsys.readouterr().err
 
 
-FLAGS = ["train", "--learners", "24", "--blocks", "4", "--trials-per-block", "2", "--seed", "3",
-         "--checkpoint-every", "1"]
+from test_checkpoint import FLAGS  # noqa: E402  (one small fqjax train for both files)
 
 
 def test_cli_logs_to_every_tracker(tmp_path, monkeypatch):
@@ -241,25 +240,10 @@ def test_cli_logs_to_every_tracker(tmp_path, monkeypatch):
 
 def test_cli_resume_keeps_logging_to_the_same_mlflow_run(tmp_path):
     require("mlflow")
-    from test_checkpoint import _Stop
-    from fqjax.app import train_command
+    from test_checkpoint import _Stop, fqjax_train_until
     out = tmp_path / "run"
-    real = train_command._progress
-
-    def stopping(config, done=0):
-        show, close = real(config, done)
-
-        def callback(b, o):
-            show(b, o)
-            if b == 1:
-                raise _Stop
-        return callback, close
-    train_command._progress = stopping
-    try:
-        with pytest.raises(_Stop):
-            main(FLAGS + ["--out", str(out), "--log", "mlflow"])
-    finally:
-        train_command._progress = real
+    with pytest.raises(_Stop):
+        fqjax_train_until(out, 1, "--log", "mlflow")
     client, (run,) = _mlflow_runs(out)
     assert run.info.status == "FAILED"
     assert main(FLAGS + ["--out", str(out), "--log", "mlflow"]) == 0

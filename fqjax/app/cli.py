@@ -5,9 +5,9 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+import contextlib
 import sys
-import time
+from pathlib import Path
 
 from fqjax.config import MODES  # importing fqjax gives JAX one CPU device per core
 
@@ -144,16 +144,9 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def _maybe_report(args, out):
-    if getattr(args, "report", False):
-        from fqjax.app.report import write_report
-        t0 = time.perf_counter()
-        path = write_report(out)
-        print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {time.perf_counter() - t0:.1f} s)")
-
-
 def _studies(args) -> int:
     from fqjax.app import study_commands
+    from fqjax.app.report import report_if_asked
     from fqjax.studies.sweeps import SweepError
     from fqjax.studies.tables import ResultsError
     try:
@@ -161,24 +154,17 @@ def _studies(args) -> int:
     except (ValueError, ImportError) as err:
         print(f"fqjax: error: {err}", file=sys.stderr)
         return 2
+    from fqjax.log import closing
     trackers = [] if args.study_log is None else args.study_log.trackers
     try:
-        wrote = getattr(study_commands, args.command)(args)
-        if wrote:
-            _maybe_report(args, args.out)
-            if args.study_log is not None:
-                args.study_log.finish(args.out)
+        with closing(trackers):
+            if getattr(study_commands, args.command)(args):
+                report_if_asked(args, args.out)
+                if args.study_log is not None:
+                    args.study_log.finish(args.out)
     except (SweepError, ResultsError) as err:
-        for t in trackers:
-            t.close(failed=True)
         print(f"fqjax: error: {err}", file=sys.stderr)
         return 2
-    except BaseException:
-        for t in trackers:
-            t.close(failed=True)
-        raise
-    for t in trackers:
-        t.close()
     return 0
 
 
@@ -192,9 +178,9 @@ def _study_log(args):
                              run_name=f"{args.command} {Path(args.out).name}")
     flags = {f"flag.{k}": v if isinstance(v, (int, float, str, bool)) else str(v)
              for k, v in vars(args).items() if k not in ("log", "tracking_uri", "argv")}
-    command = "fqjax " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
+    from fqjax.app.train_command import command_line
     for t in trackers:
-        t.log_run(command=command, **flags)
+        t.log_run(command=command_line(args), **flags)
     return StudyLog(trackers)
 
 

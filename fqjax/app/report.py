@@ -467,3 +467,12 @@ if (D.fcs.length && HASH.has('step')) { step = Math.max(0, Math.min(run.steps, M
 if (D.fcs.length && HASH.has('autoplay')) play();
 document.body.dataset.ready = '1';
 """
+
+
+def report_if_asked(args, out) -> None:
+    """With ``--report`` (``args.report``): writes OUT/report.html and says so."""
+    if getattr(args, "report", False):
+        t0 = time.perf_counter()
+        path = write_report(out)
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, "
+              f"{time.perf_counter() - t0:.1f} s)")

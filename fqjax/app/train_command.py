@@ -127,14 +127,9 @@ def run(args) -> int:
     if head is not None:
         print(f"resuming the run in {out}/ from its checkpoint: {head['blocks_done']} of "
               f"{config.blocks} blocks done", flush=True)
-    try:
+    from fqjax.log import closing
+    with closing(trackers):
         _run(args, out, env, config, params, pilot, ckpt, trackers)
-    except BaseException:
-        for t in trackers:
-            t.close(failed=True)
-        raise
-    for t in trackers:
-        t.close()
     return 0
 
 
@@ -149,11 +144,12 @@ def _open_trackers(args, out, env, config, params, saved):
     for t in trackers:
         if t.name not in resume:
             t.log_run(config, params, env, learners=args.learners, seed=args.seed,
-                      stepping=args.stepping, command=_command(args))
+                      stepping=args.stepping, command=command_line(args))
     return trackers
 
 
-def _command(args) -> str:
+def command_line(args) -> str:
+    """The command as typed (``main(argv)``'s argv, else the process's)."""
     return "fqjax " + " ".join(sys.argv[1:] if args.argv is None else args.argv)
 
 
@@ -177,12 +173,8 @@ def _run(args, out, env, config, params, pilot, ckpt, trackers):
     written += _figures(out, result, env, figures, rep, args.learners)
     files_s = time.perf_counter() - t3
     rest = test_s + stats_s + files_s
-    if getattr(args, "report", False):
-        from fqjax.app.report import write_report
-        t4 = time.perf_counter()
-        path = write_report(out)
-        print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, "
-              f"{time.perf_counter() - t4:.1f} s)")
+    from fqjax.app.report import report_if_asked
+    report_if_asked(args, out)          # before the trackers take the outputs
     rate, lo, hi = figures["both_ci"]
     for t in trackers:
         t.log_summary({"test_success": rate, "test_success_lo": lo, "test_success_hi": hi})
@@ -346,7 +338,7 @@ def _summary(args, env, config, params, figures, rep, wall, test_s, stats_s, ste
     """summary.json: the command, versions, settings, the test's rates, the times."""
     block_pay, both_ci = figures["block_pay"], figures["both_ci"]
     return {
-        "command": _command(args),
+        "command": command_line(args),
         "versions": {"fqjax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__},
         "representative": rep,
         "learners": args.learners, "seed": args.seed, "env": spec(env),

@@ -17,6 +17,7 @@ from fqjax.log.trackers import (
     TensorBoard,
     Tracker,
     Wandb,
+    closing,
     open_trackers,
 )
 
@@ -37,5 +38,5 @@ def wandb(out="runs", **kw) -> Wandb:
     return Wandb(out, **kw)
 
 
-__all__ = ["KINDS", "MLflow", "TensorBoard", "Tracker", "Wandb", "mlflow", "open_trackers",
-           "tensorboard", "wandb"]
+__all__ = ["KINDS", "MLflow", "TensorBoard", "Tracker", "Wandb", "closing", "mlflow",
+           "open_trackers", "tensorboard", "wandb"]

@@ -5,6 +5,7 @@ config, params and versions), ``log_metrics`` (any numbers at a step) and
 ``log_outputs`` (a folder's tables, figures, report and FCS as artifacts)."""
 from __future__ import annotations
 
+import contextlib
 import importlib
 import netrc
 import os
@@ -52,6 +53,7 @@ class Tracker:
 
     def __init__(self):
         self._last = time.perf_counter()
+        self._step = 0                  # the last step logged
         #: The last block a reopened run already holds (its callbacks are not repeated).
         self.logged_through = 0
 
@@ -72,12 +74,12 @@ class Tracker:
 
     def log_metrics(self, metrics: dict, step: int) -> None:
         self._metrics({k: float(v) for k, v in metrics.items()}, int(step))
-        self._step = max(getattr(self, "_step", 0), int(step))
+        self._step = max(self._step, int(step))
 
     def log_summary(self, metrics: dict) -> None:
         """The run's final numbers (the test's success rate): at the last step logged
         (W&B: its run summary, since its steps only go up)."""
-        self.log_metrics(metrics, getattr(self, "_step", 0))
+        self.log_metrics(metrics, self._step)
 
     def log_outputs(self, folder, names=None) -> list[Path]:
         """The folder's outputs (tables, figures, report.html, fcs.json; not the
@@ -296,3 +298,16 @@ def open_trackers(names, out, *, tracking_uri=None, run_name=None, resume=None):
         kw = {"tracking_uri": tracking_uri} if n == "mlflow" else {}
         opened.append(KINDS[n](out, run_name=run_name, resume=resume.get(n), **kw))
     return opened
+
+
+@contextlib.contextmanager
+def closing(trackers):
+    """Closes every tracker when the block ends: as failed if it raised."""
+    try:
+        yield trackers
+    except BaseException:
+        for t in trackers:
+            t.close(failed=True)
+        raise
+    for t in trackers:
+        t.close()

@@ -76,9 +76,13 @@ class QueueRun:
                                               np.int32(ticks), centers)
             done, slot, t = jax.device_get((record.done, lanes.slot, lanes.t))
             finished = bool(done[self._back][:self.n].all())
-            trials = self._trials_done(done, slot, t)
-            now = blocks if finished else (self.first + int(trials.min())) \
-                // self.config.trials_per_block
+            if finished:
+                now = blocks
+            elif callback is None and checkpoint is None:   # nobody asks (as before)
+                now = reported
+            else:
+                now = (self.first + int(self._trials_done(done, slot, t).min())) \
+                    // self.config.trials_per_block
             if callback is not None:     # before the checkpoint, as in lockstep
                 for b in range(reported, now):
                     callback(b, self._block(record, lanes, b))
