@@ -25,6 +25,26 @@ def test_trainer_row_and_env_rows_report_what_they_measured():
     assert lanes["state_bytes_per_learner"] > 0 and lanes["program_temp_bytes_per_learner"] > 0
 
 
+def test_retest_row_counts_the_distinct_fcss_and_their_steps():
+    """The re-test row after the last block: its steps are those ``fqjax.retest`` counts
+    for the same FCSs (each distinct one of a learner once)."""
+    import fqjax
+    env = make_env("chase_ball")
+    config = default_config(env, selection="egreedy", best="retest").replace(
+        blocks=2, trials_per_block=3)
+    params = default_params(config, env)
+    trained = fqjax.train(0, config.replace(blocks=1), params, 4, env)
+    r = bench.retest_row(trained, config, params, env, repeats=1)
+    seen = {}
+    last = fqjax.train(None, config.replace(best="payoff"), None, init=trained, env=env,
+                       callback=lambda b, out: seen.update(out=out))
+    _, _, steps = fqjax.retest(last, seen["out"].winners)
+    assert r["learners"] == 4 and r["fcs_per_learner"] == 3
+    assert 1 <= r["distinct_per_learner"] <= 3 and r["retest_s"] > 0
+    assert r["retest_steps_per_learner"] == steps.mean()
+    assert r["block_live_steps_per_learner"] == seen["out"].steps.sum(1).mean()
+
+
 def test_program_memory_is_per_learner_of_a_device():
     """XLA's memory_analysis is one device's: the bench divides it by one device's
     learners, so the figure per learner does not halve when the learners split over

@@ -82,8 +82,10 @@ def retest_case(path):
         refused = ""
     except ValueError as e:
         refused = str(e)
+    from fqjax.population.evaluate import first_copies
+    distinct = (first_copies(seen["out"].winners) == np.arange(config.trials_per_block)).sum(1)
     np.savez(path, best=config.best, ref_fcs=ref.best_fcs, ref_score=ref.best_payoff, fcs=fcs,
-             score=score, steps=steps, fcs_per_learner=config.trials_per_block,
+             score=score, steps=steps, ref_steps=ref.retest_steps, distinct=distinct,
              runs=env.num_test_starts, max_steps=env.max_steps, refused=refused)
 
 
@@ -162,9 +164,10 @@ def test_every_script_runs_tiny_and_writes_only_under_out(runs, name):
 
 def test_retest_picks_what_train_with_best_retest_picks(runs):
     """``fqjax.retest`` on the last block's FCSs of a ``best="payoff"`` run gives the
-    FCSs and scores of the same run with ``best="retest"`` (sweeps/success_curve.py
-    relies on it), and the re-test's env steps: at least one a run, at most the time
-    limit, over F FCSs x the env's test starts; FCSs of the wrong shape are refused.
+    FCSs, scores and re-test steps of the same run with ``best="retest"``
+    (sweeps/success_curve.py relies on it); the steps: at least one a run, at most the
+    time limit, over each learner's distinct FCSs x the env's test starts; FCSs of the
+    wrong shape are refused.
     (Run in the child: :func:`retest_case`.)
 
     Catches: the re-test on the final test's keys, another tie rule, or steps counted
@@ -174,7 +177,8 @@ def test_retest_picks_what_train_with_best_retest_picks(runs):
     assert str(case["best"]) == "retest"
     np.testing.assert_array_equal(case["fcs"], case["ref_fcs"])
     np.testing.assert_array_equal(case["score"], case["ref_score"])
-    steps, runs_all = case["steps"], int(case["fcs_per_learner"] * case["runs"])
+    np.testing.assert_array_equal(case["steps"], case["ref_steps"])
+    steps, runs_all = case["steps"], case["distinct"] * int(case["runs"])
     assert steps.dtype == np.int64 and ((runs_all <= steps)
                                         & (steps <= runs_all * int(case["max_steps"]))).all()
     assert "winners must have shape" in str(case["refused"])

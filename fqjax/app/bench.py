@@ -27,6 +27,7 @@ from fqjax.env.registry import make_env
 from fqjax.files import write_json
 from fqjax.population.chunks import prepare
 from fqjax.population.devices import machine_facts
+from fqjax.population.evaluate import first_copies, pick_by_retest
 from fqjax.population.layout import CHUNK_PER_DEVICE
 from fqjax.population.params import broadcast_params
 from fqjax.population.train import train
@@ -142,6 +143,34 @@ def lanes_row(n, config, params, env, repeats, devices=None, start=None,
             "state_bytes_per_learner": state_bytes,
             "program_temp_bytes_per_learner": temp / per_device,
             "program_argument_bytes_per_learner": args / per_device}
+
+
+def retest_row(trained, config, params, env, repeats):
+    """``best="retest"``'s pick after the protocol's last block, for the learners of
+    ``trained`` (a Result of every block but the last): the block run once more to get
+    its FCSs, then the re-test timed (median of ``repeats`` after a warm-up). Reports
+    the FCSs per learner and the distinct ones (each tested once), the re-test's env
+    steps per learner against the block's live steps, and its time."""
+    seen = {}
+    last = train(None, config.replace(best="payoff"), None, init=trained, env=env,
+                 callback=lambda b, out: seen.update(out=out))
+    out = seen["out"]
+    devices = jax.local_devices()
+    chunk = CHUNK_PER_DEVICE * len(devices)
+    box = {}
+
+    def run():
+        box["pick"] = pick_by_retest(jnp.asarray(last.key), last.learner_ids, out.winners,
+                                     last.params, config, env, devices, chunk,
+                                     lengths=out.steps)
+    sec = _median_time(run, repeats)
+    n, f = out.winners.shape[:2]
+    distinct = (first_copies(out.winners) == np.arange(f)).sum(1)
+    steps = box["pick"][2]
+    return {"learners": n, "fcs_per_learner": f, "distinct_per_learner": float(distinct.mean()),
+            "retest_steps_per_learner": float(steps.mean()),
+            "block_live_steps_per_learner": float(np.asarray(out.steps).sum(1).mean()),
+            "retest_s": round(sec, 4), "retest_steps_per_s": float(steps.sum() / sec)}
 
 
 def _padded_learners(state):
@@ -266,6 +295,15 @@ def env_rows(names, n, repeats, log=print, selection="optimistic", last_block_le
                     f"{r['live_fraction']:.3f}, state {r['state_bytes_per_learner']:.0f} "
                     f"B/learner, program temp {r['program_temp_bytes_per_learner']:.0f} + "
                     f"arguments {r['program_argument_bytes_per_learner']:.0f} B/learner")
+        if last_block_learners and config.best == "retest":
+            r = retest_row(trained, config, params, env, repeats)
+            r.update(env=name, selection=selection, stepping="retest", block=config.blocks - 1)
+            rows.append(r)
+            log(f"{name:>16} re-test of the last block ({r['learners']} learners): "
+                f"{r['distinct_per_learner']:.2f} distinct of {r['fcs_per_learner']} FCSs per "
+                f"learner, {r['retest_steps_per_learner']:,.0f} env steps per learner "
+                f"({r['retest_steps_per_learner'] / r['block_live_steps_per_learner']:.2f}x "
+                f"the block's), {r['retest_s']:.3f} s")
     return rows
 
 

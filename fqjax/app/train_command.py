@@ -169,6 +169,8 @@ def _run(args, out, env, config, params, pilot, ckpt, trackers):
     summary = _summary(args, env, config, params, figures, rep, wall, test_s, stats_s,
                        int(result.steps.sum()), pilot)
     summary["resumed_after_block"] = ckpt.resumed_blocks or None
+    summary["retest_steps"] = None if result.retest_steps is None \
+        else int(result.retest_steps.sum())
     written = _write_run(out, result, env, figures, summary, test_pay, test_suc, rep)
     written += _figures(out, result, env, figures, rep, args.learners)
     files_s = time.perf_counter() - t3
@@ -331,6 +333,10 @@ def _print_results(result, env, figures, wall, resumed_blocks: int = 0):
         if resumed_blocks else ""
     print(f"\n{steps:,} live learner-steps{here} in {wall:.1f} s ({steps / max(wall, 1e-9):,.0f}"
           f" per s, compile included)")
+    if result.retest_steps is not None:
+        print(f"  of which the re-test that picks each learner's best FCS (best=retest: each "
+              f"distinct FCS of the last block once): {int(result.retest_steps.sum()):,} env "
+              f"steps")
 
 
 def _summary(args, env, config, params, figures, rep, wall, test_s, stats_s, steps,

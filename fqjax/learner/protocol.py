@@ -26,12 +26,13 @@ import numpy as np
 
 from fqjax import keys
 from fqjax.config import Config, Params
+from fqjax.core import rng
 from fqjax.defaults import derived_config
 from fqjax.env.protocol import check_fits
 from fqjax.env.registry import resolve
 from fqjax.learner import schedules
 from fqjax.learner.randoms import draw_trial, step_uniforms
-from fqjax.learner.rollout import test_run
+from fqjax.learner.rollout import score_test_run
 from fqjax.learner.state import LearnerState, fired_dtype, init
 from fqjax.learner.trial import trial, trial_start
 
@@ -66,12 +67,13 @@ def protocol_trial(learner_key, t, state: LearnerState, params, config: Config, 
 
 
 def greedy_test(learner_key, fcs_set, params, config: Config, env, runs: int,
-                first_run: int = 0, retest: bool = False, steps: bool = False):
+                first_run: int = 0, retest=False, steps: bool = False):
     """Greedy payoff and success ``[F, runs]`` of F FCSs ``fcs_set`` i32[F, rules] of
     one learner. Run i (from ``first_run``) starts from the env's test start
     ``i % num_test_starts`` with key ``keys.test_key(learner_key, i)`` (the final
     test) or ``keys.retest_key(learner_key, i)`` (``best="retest"``'s selection); the
-    same runs for each FCS. ``steps``: also each run's env steps ``i32[F, runs]``.
+    same runs for each FCS. ``retest`` may be traced (a bool scalar): one compiled
+    program then runs both. ``steps``: also each run's env steps ``i32[F, runs]``.
 
     With one FCS (the final test) its runs are the rows of one ``vmap``; JAX batches
     the step loop's body once per vmap level and pass, and a vmap for the single FCS
@@ -79,13 +81,14 @@ def greedy_test(learner_key, fcs_set, params, config: Config, env, runs: int,
     re-test) the FCSs keep their own vmap: as rows, each run carried its FCS's winners
     and the re-test ran 7% slower. The params stay outside both (copied onto every
     row, XLA compiled Acrobot-v1's dynamics to other float bits)."""
-    run_key = keys.retest_key if retest else keys.test_key
+    tag = jnp.where(retest, keys.TAG_RETEST, keys.TAG_TEST)   # keys.retest_key / test_key
+    stream = rng.fold_in(learner_key, tag)
     index = first_run + jnp.arange(runs)
-    run_keys = jax.vmap(lambda i: run_key(learner_key, i))(index)
+    run_keys = jax.vmap(lambda i: rng.fold_in(stream, i))(index)
 
     def per_fcs(w):
-        r = jax.vmap(lambda k, i: test_run(k, w, i % env.num_test_starts, params, config,
-                                           env))(run_keys, index)
+        r = jax.vmap(lambda k, i: score_test_run(k, w, i % env.num_test_starts, params,
+                                                 config, env))(run_keys, index)
         return (r.payoff, jnp.asarray(r.success, bool)) + ((r.steps,) if steps else ())
     if fcs_set.shape[0] == 1:
         return tuple(o[None] for o in per_fcs(jnp.asarray(fcs_set)[0]))

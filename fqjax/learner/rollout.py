@@ -1,7 +1,8 @@
 """Greedy test of an FCS (the paper's Fig. 6): fixed winners, no learning.
 
-``play`` runs one FCS from one start state (written for one learner); ``test_run``
-is the greedy test's run ``index`` of it; ``rollout_fcs`` is the user-facing form
+``play`` runs one FCS from one start state (written for one learner) and keeps the
+trajectory; ``score`` runs it the same way for its outcome alone and stops once the run
+ends; ``test_run`` is the greedy test's run ``index`` of it, ``score_test_run`` its outcome; ``rollout_fcs`` is the user-facing form
 for an FCS of an env (``fqjax.rollout`` also takes a Result:
 :mod:`fqjax.results.rollout`). :func:`fqjax.evaluate` runs the test for a whole
 population, chunked and sharded like training.
@@ -69,6 +70,46 @@ def play(key, winners, start, params: Params, config: Config, env) -> Rollout:
     return Rollout(states=states, obs=jnp.concatenate([obs0[None], obs]), commands=commands,
                    alive=alive, payoff=env.payoff(es, params.env),
                    success=jnp.asarray(env.success(es, params.env), bool), steps=steps)
+
+
+class Score(NamedTuple):
+    payoff: jax.Array    # f32[]
+    success: jax.Array   # bool[]
+    steps: jax.Array     # i32[]
+
+
+def score(key, winners, start, params: Params, config: Config, env) -> Score:
+    """The outcome of :func:`play` (payoff, success, steps; the same numbers), without
+    the trajectory: a ``while_loop`` that stops when the run ends, so a batch of runs
+    (under ``vmap``) stops when its longest run does, not after ``env.max_steps``."""
+    k_reset, k_noise = rng.split(keys.raw_key(key), 2)
+    winners = jnp.asarray(winners, jnp.int32)
+    onehot = one_hot(winners, config.num_actions)
+    es0, obs0 = env.reset(start, k_reset, normals(k_reset, getattr(env, "reset_noise_size", 0)),
+                          params.env)
+    obs0 = jnp.asarray(obs0, jnp.float32)
+
+    def body(carry):
+        t, es, obs, done, steps = carry
+        phi = firing_strengths(obs, config)
+        _, (es1, obs1, _, terminal) = act(phi, winners, onehot, env, es, params.env,
+                                          keys.step_key(k_noise, t),
+                                          step_noise(k_noise, t, env), config)
+        es1 = jax.tree.map(lambda o, n: jnp.where(done, o, n), es, es1)
+        obs1 = jnp.where(done, obs, obs1)
+        return t + 1, es1, obs1, done | terminal, steps + (~done).astype(jnp.int32)
+
+    _, es, _, _, steps = jax.lax.while_loop(
+        lambda c: (c[0] < env.max_steps) & ~c[3], body,
+        (jnp.int32(0), es0, obs0, jnp.zeros((), bool), jnp.zeros((), jnp.int32)))
+    return Score(payoff=env.payoff(es, params.env),
+                 success=jnp.asarray(env.success(es, params.env), bool), steps=steps)
+
+
+def score_test_run(key, winners, index, params: Params, config: Config, env) -> Score:
+    """The outcome of :func:`test_run` (the greedy test's run ``index``), by :func:`score`."""
+    start = env.test_start(index, keys.start_key(keys.raw_key(key)), params.env)
+    return score(key, winners, start, params, config, env)
 
 
 def test_run(key, winners, index, params: Params, config: Config, env) -> Rollout:

@@ -28,15 +28,21 @@ from fqjax.results.result import Result
 
 
 def evaluate_fcs(root, ids, winners, params_b, config, env, devices, chunk_size,
-                 retest=False, runs=None, first_run=0, steps=False):
-    """Greedy (payoff, success) ``[N, F, runs]`` of ``winners`` i32[N, F, rules], in
-    chunks of ``chunk_size`` learners, each padded and split across the devices;
-    ``steps``: (payoff, success, env steps of each run)."""
+                 retest=False, runs=None, first_run=0, rows=None):
+    """Greedy (payoff, success, env steps) ``[N, F, runs]`` of ``winners`` i32[N, F,
+    rules], in chunks of ``chunk_size`` learners, each padded and split across the
+    devices; ``rows``: chunks of exactly that many rows instead (the last padded), so a
+    re-test's rows run in the final test's program shape."""
     devices = tuple(devices)
     runs = env.num_test_starts if runs is None else runs
-    program = test_program(config.structure(), env, devices, retest, runs, first_run, steps)
+    program = test_program(config.structure(), env, devices, runs, first_run)
     on = mesh(devices)
-    bounds, per = chunks(len(ids), chunk_size)
+    n = len(ids)
+    if rows is None:
+        bounds, per = chunks(n, chunk_size)
+    else:
+        bounds, per = [(lo, min(n, lo + rows)) for lo in range(0, n, rows)], rows
+    flag = jnp.asarray(bool(retest))
     parts = []
     for lo, hi in bounds:
         pad = padding(hi - lo, devices, per)
@@ -44,25 +50,65 @@ def evaluate_fcs(root, ids, winners, params_b, config, env, devices, chunk_size,
         k = shard_first(keys.learner_keys(root, jnp.asarray(run_ids)), on)
         w = shard_first(pad_rows(np.asarray(winners[lo:hi], np.int32), pad), on)
         p = shard_first(pad_rows(jax.tree.map(lambda x: x[lo:hi], params_b), pad), on)
-        parts.append([x[:hi - lo] for x in jax.device_get(program(k, w, p))])
+        parts.append([x[:hi - lo] for x in jax.device_get(program(k, w, p, flag))])
     return tuple(np.concatenate(column) for column in zip(*parts))
 
 
+def chunk_rows(n: int, devices, chunk_size: int) -> int:
+    """The rows of the test program's chunks for ``n`` learners: the final test's chunk,
+    padded (:func:`evaluate_fcs`); the re-test runs its rows in the same shape."""
+    _, per = chunks(n, chunk_size)
+    return per + padding(per, devices, per)
+
+
+def first_copies(winners, block: int = 4096):
+    """``i32[N, F]``: for each of learner n's F FCSs ``winners`` i32[N, F, rules], the
+    index of the first FCS of that learner equal to it (itself for a first copy)."""
+    winners = np.asarray(winners)
+    n, f = winners.shape[:2]
+    out = np.empty((n, f), np.int32)
+    for lo in range(0, n, block):       # [block, F, F, rules] booleans at a time
+        w = winners[lo:lo + block]
+        same = (w[:, :, None] == w[:, None, :]).all(axis=-1)
+        out[lo:lo + block] = same.argmax(axis=-1)
+    return out
+
+
 def pick_by_retest(root, ids, winners, params_b, config, env, devices, chunk_size,
-                   steps=False):
+                   lengths=None):
     """``best="retest"``'s pick among each learner's FCSs ``winners`` i32[N, F, rules]:
     every FCS re-tested greedily on the learner's re-test runs (``keys.retest_key``,
     ``env.num_test_starts`` of them, from the test starts), the best mean payoff, ties
-    to the latest. Returns (FCS i32[N, rules], its score f32[N]), and with ``steps``
-    the re-test's env steps over all F FCSs i64[N] (a program that counts them: the
-    trainer, which does not report them, runs the one without)."""
-    out = evaluate_fcs(root, ids, winners, params_b, config, env, devices, chunk_size,
-                       retest=True, steps=steps)
-    score = out[0].mean(-1)
+    to the latest. Returns (FCS i32[N, rules], its score f32[N], the re-test's env
+    steps i64[N]).
+
+    The runs of an FCS depend on the learner's key and params and on the FCS alone, so
+    an FCS that repeats within a learner's block scores the same each time: each
+    distinct one is tested once (:func:`first_copies`) and its score copied, the same
+    pick as testing all F. The distinct (learner, FCS) pairs are tested as rows of
+    their own, ordered by ``lengths`` i32[N, F] (the trials' steps in training, a
+    guess at the test's: longest first) so that a chunk of short runs stops early
+    (:func:`fqjax.learner.rollout.score`), in chunks of the final test's shape (the
+    same compiled program: :func:`chunk_rows`)."""
+    winners = np.asarray(winners, np.int32)
+    n, f = winners.shape[:2]
+    first = first_copies(winners)
+    rows, cols = np.nonzero(first == np.arange(f, dtype=np.int32))
+    if lengths is not None:
+        order = np.argsort(-np.asarray(lengths)[rows, cols], kind="stable")
+        rows, cols = rows[order], cols[order]
+    pay, _, steps = evaluate_fcs(root, np.asarray(ids)[rows], winners[rows, cols][:, None],
+                                 jax.tree.map(lambda x: np.asarray(x)[rows], params_b),
+                                 config, env, devices, chunk_size, retest=True,
+                                 rows=chunk_rows(n, devices, chunk_size))
+    distinct = np.empty((n, f), np.float32)
+    distinct[rows, cols] = pay[:, 0].mean(-1)
+    score = distinct[np.arange(n)[:, None], first]
     j = best_trial(score)
-    rows = np.arange(len(ids))
-    pick = (np.asarray(winners)[rows, j], score[rows, j])
-    return pick + (out[2].astype(np.int64).sum(axis=(1, 2)),) if steps else pick
+    total = np.zeros(n, np.int64)
+    np.add.at(total, rows, steps[:, 0].astype(np.int64).sum(-1))
+    everyone = np.arange(n)
+    return winners[everyone, j], score[everyone, j], total
 
 
 def retest(result: Result, winners, *, devices=None, chunk_size=None):
@@ -75,7 +121,8 @@ def retest(result: Result, winners, *, devices=None, chunk_size=None):
     the same run with ``best="retest"`` picks.
 
     Returns (best FCS i32[N, rules], its mean re-test payoff f32[N], the env steps the
-    re-test took over all F FCSs' runs i64[N]). Chunked and sharded as :func:`evaluate`.
+    re-test took i64[N]: each distinct FCS of a learner is tested once, its score
+    copied to its repeats). Chunked and sharded as :func:`evaluate`.
     """
     winners = np.asarray(winners)
     n, rules = result.num_learners, result.config.num_rules
@@ -85,7 +132,7 @@ def retest(result: Result, winners, *, devices=None, chunk_size=None):
     chunk_size = check_count("chunk_size", chunk_size) or CHUNK_PER_DEVICE * len(devices)
     env = resolve(result.env)
     return pick_by_retest(jnp.asarray(result.key), np.asarray(result.learner_ids), winners,
-                          result.params, result.config, env, devices, chunk_size, steps=True)
+                          result.params, result.config, env, devices, chunk_size)
 
 
 def warm_evaluate(result_like, *, devices=None, chunk_size=None, runs=None):
@@ -100,14 +147,14 @@ def warm_evaluate(result_like, *, devices=None, chunk_size=None, runs=None):
     runs = env.num_test_starts if runs is None else runs
 
     def work():
-        program = test_program(config.structure(), env, devices, False, runs, 0)
+        program = test_program(config.structure(), env, devices, runs, 0)
         sharding = NamedSharding(mesh(devices), PartitionSpec("learners"))
-        _, per = chunks(n, chunk_size)
-        m = padding(per, devices, per) + per
+        m = chunk_rows(n, devices, chunk_size)
         spec = lambda shape, dtype: jax.ShapeDtypeStruct(shape, dtype, sharding=sharding)  # noqa
         args = (spec((m, 2), jnp.uint32), spec((m, 1, config.num_rules), jnp.int32),
                 jax.tree.map(lambda x: spec((m,) + np.shape(x)[1:], np.asarray(x).dtype),
-                             jax.device_get(params_b)))
+                             jax.device_get(params_b)),
+                jax.ShapeDtypeStruct((), jnp.bool_))
         program.lower(*args).compile()
 
     thread = threading.Thread(target=work, daemon=True, name="fqjax-warm-evaluate")
@@ -142,9 +189,9 @@ def evaluate(result: Result, fcs=None, env=None, *, runs: int | None = None,
             jax.tree.structure(params.env) != jax.tree.structure(env.params):
         raise ValueError("evaluate: the env differs in kind from the one the result was "
                          "trained on; its params do not fit")
-    pay, suc = evaluate_fcs(jnp.asarray(result.key), np.asarray(result.learner_ids),
-                            np.asarray(fcs)[:, None], params, result.config, env, devices,
-                            chunk_size, runs=runs, first_run=int(first_run))
+    pay, suc, _ = evaluate_fcs(jnp.asarray(result.key), np.asarray(result.learner_ids),
+                               np.asarray(fcs)[:, None], params, result.config, env, devices,
+                               chunk_size, runs=runs, first_run=int(first_run))
     return pay[:, 0], suc[:, 0]
 
 

@@ -109,18 +109,18 @@ def _compiled_programs(config: Config, env, devices: tuple, fired: str):
 
 
 @functools.lru_cache(maxsize=64)
-def test_program(config: Config, env, devices: tuple, retest: bool, runs: int,
-                 first_run: int, steps: bool = False):
-    """Greedy payoff and success ``[n, F, runs]`` of F FCSs per learner
-    (:func:`fqjax.learner.protocol.greedy_test`), and with ``steps`` each run's env
-    steps, sharded over the learners (one program per device). ``config``: its
-    structure (``Config.structure``)."""
+def test_program(config: Config, env, devices: tuple, runs: int, first_run: int):
+    """Greedy payoff, success and env steps ``[n, F, runs]`` of F FCSs per learner
+    (:func:`fqjax.learner.protocol.greedy_test`), sharded over the learners (one
+    program per device). Its last argument, a bool scalar, picks the runs: the final
+    test's (False) or ``best="retest"``'s (True), so one program serves both.
+    ``config``: its structure (``Config.structure``)."""
 
-    def test_all(learner_keys, winners, params):
+    def test_all(learner_keys, winners, params, retest):
         return jax.vmap(lambda k, w, p: greedy_test(k, w, p, config, env, runs, first_run,
-                                                    retest, steps))(learner_keys, winners, params)
+                                                    retest, True))(learner_keys, winners, params)
 
     first = P("learners")
-    return jax.jit(jax.shard_map(test_all, mesh=mesh(devices), in_specs=(first, first, first),
-                                 out_specs=(first,) * (3 if steps else 2), check_vma=False),
+    return jax.jit(jax.shard_map(test_all, mesh=mesh(devices), in_specs=(first, first, first, P()),
+                                 out_specs=(first,) * 3, check_vma=False),
                    compiler_options=compiler_options())

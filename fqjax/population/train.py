@@ -143,11 +143,12 @@ def train(key, config: Config | None = None, params: Params | None = None,
             outs, state = _run_chunks(root, config, params_host, ids, env, devices, state0,
                                       done, chunk_size, pad_to, outs, callback, ckpt, stop)
             last = outs[-1]
-    best_fcs, best_payoff = _best_of_last_block(last, root, ids, params_host, config, env,
-                                                devices, chunk_size)
+    best_fcs, best_payoff, retest_steps = _best_of_last_block(
+        last, root, ids, params_host, config, env, devices, chunk_size)
     cat = lambda name: np.concatenate([getattr(o, name) for o in outs], axis=1)  # noqa: E731
     return Result(payoff=cat("payoff"), success=cat("success"), steps=cat("steps"),
-                  best_fcs=best_fcs, best_payoff=best_payoff, state=state, config=config,
+                  best_fcs=best_fcs, best_payoff=best_payoff, retest_steps=retest_steps,
+                  state=state, config=config,
                   params=params_host, key=np.asarray(root), learner_ids=ids, env=env)
 
 
@@ -282,14 +283,15 @@ def _run_blocks(parts, bounds, config: Config, done: int, outs, callback, ckpt=N
 
 def _best_of_last_block(last: BlockOutput, root, ids, params_host, config: Config, env,
                         devices, chunk_size):
-    """Each learner's best FCS of the last block and its score: the trial payoff, or
-    (``best="retest"``) the mean payoff of a greedy re-test on its own runs."""
+    """Each learner's best FCS of the last block, its score and the re-test's env steps:
+    the trial payoff (no re-test: steps None), or (``best="retest"``) the mean payoff of
+    a greedy re-test on its own runs."""
     if config.best == "retest":
         return pick_by_retest(root, ids, last.winners, params_host, config, env, devices,
-                              chunk_size)
+                              chunk_size, lengths=last.steps)
     best_j = best_trial(last.payoff)
     rows = np.arange(len(ids))
-    return last.winners[rows, best_j], last.payoff[rows, best_j]
+    return last.winners[rows, best_j], last.payoff[rows, best_j], None
 
 
 def _continuation(init: Result, key, config: Config, num_learners, learner_ids, params, env):

@@ -3,7 +3,7 @@
 A result file is one NumPy ``.npz`` archive (written atomically: complete or absent)
 holding every array of a :class:`fqjax.Result` losslessly (payoffs, successes,
 steps, best FCSs, the final learner state, the params of every learner, the root
-key and learner ids) and a JSON header: the format and version, the config, the
+key and learner ids; the re-test's env steps where ``best="retest"`` ran one) and a JSON header: the format and version, the config, the
 environment's ``make_env`` spec and the fqjax version. ``load_result`` checks the
 format, the version, every array's presence, shape and dtype, and fails with
 :class:`ResultFileError` naming the problem. A loaded result continues
@@ -46,6 +46,8 @@ def save_result(path, result) -> None:
     arrays = {"payoff": result.payoff, "success": result.success, "steps": result.steps,
               "best_fcs": result.best_fcs, "best_payoff": result.best_payoff,
               "key": np.asarray(result.key), "learner_ids": result.learner_ids}
+    if getattr(result, "retest_steps", None) is not None:
+        arrays["retest_steps"] = np.asarray(result.retest_steps, np.int64)
     for name in _STATE:
         arrays[f"state.{name}"] = np.asarray(getattr(result.state, name))
     params = jax.device_get(result.params)
@@ -117,6 +119,9 @@ def _check_arrays(path, data, n, config):
         a = data[name]
         _require(a.shape == shape and a.dtype == dtype, f"result file {path}: {name} is "
                  f"{a.dtype}{list(a.shape)}, expected {np.dtype(dtype).name}{list(shape)}")
+    _require("retest_steps" not in data or (data["retest_steps"].shape == (n,) and
+                                            data["retest_steps"].dtype == np.int64),
+             f"result file {path}: retest_steps must be int64[{n}]")
     _require("state.fired" in data and data["state.fired"].shape == (n, m),
              f"result file {path}: state.fired must have shape {(n, m)}")
 
@@ -155,4 +160,5 @@ def read_result(path, env=None) -> dict:
     return dict(payoff=data["payoff"], success=data["success"], steps=data["steps"],
                 best_fcs=data["best_fcs"], best_payoff=data["best_payoff"], state=state,
                 config=config, params=_params(path, data, n, env), key=data["key"],
-                learner_ids=data["learner_ids"], env=env)
+                learner_ids=data["learner_ids"], env=env,
+                retest_steps=data.get("retest_steps"))

@@ -31,6 +31,8 @@ class Result:
     key: np.ndarray          # the root key
     learner_ids: np.ndarray  # i32[N]
     env: Any = None          # the environment trained on
+    retest_steps: np.ndarray | None = None  # i64[N] env steps of best="retest"'s re-test
+    #                                         (each distinct FCS of the last block once)
 
     @property
     def num_learners(self) -> int:
