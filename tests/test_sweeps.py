@@ -33,7 +33,8 @@ LAST = ("lanes_speed",)
 #: Optional modules a script's tiny run needs (a skip without them; tests/_optional.py).
 NEEDS = {"gymnax_study": ("gymnax", "matplotlib"),
          "peers_continuous": ("gymnax",), "peers_gymnax": ("gymnax",), "random_fcs": ("gymnax",),
-         "selection_study": ("matplotlib",), "success_curve": ("gymnax",),
+         "seeds_scale": ("matplotlib",), "selection_study": ("matplotlib",),
+         "success_curve": ("gymnax",),
          "success_figure": ("matplotlib",), "tile_sarsa": ("gymnax",),
          "why_paper": ("matplotlib", "scipy")}
 
