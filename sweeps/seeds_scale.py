@@ -10,7 +10,7 @@ study's per-learner table (``learners.csv``) must equal the first rows of the la
 (the same seeds give the same learners whatever the study's size, and across the kill).
 Writes ``seeds_scale.json`` and a log-log figure ``seeds_scale.png`` to ``--out``::
 
-    python sweeps/seeds_scale.py --kill-after 900 --out docs/scale
+    python sweeps/seeds_scale.py --kill-after 900 --runs /tmp/scale_runs --out docs/scale
 """
 from __future__ import annotations
 
@@ -20,7 +20,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -88,7 +87,7 @@ def parse(argv=None):
     ap.add_argument("--env", default="chase_ball")
     ap.add_argument("--kill-after", type=float, default=None,
                     help="SIGKILL the largest study this many seconds in, then resume it")
-    ap.add_argument("--runs", default=None, help="where the studies go (a temp folder)")
+    ap.add_argument("--runs", default=None, help="where the studies go (default OUT/runs)")
     ap.add_argument("--out", required=True, help="folder for seeds_scale.json and .png")
     ap.add_argument("--tiny", action="store_true", help="a seconds-long run of the same code")
     return ap.parse_args(argv)
@@ -97,13 +96,13 @@ def parse(argv=None):
 def main(argv=None):
     args = parse(argv)
     extra = []
-    if args.tiny:   # two small studies of a one-block protocol, the larger killed early
-        args.sizes, args.kill_after = [24, 48], 8.0
+    if args.tiny:   # a small study of a one-block protocol, killed early and resumed
+        args.sizes, args.kill_after = [32], 6.0
         extra = ["--chunk", "16", "--set", "blocks=1", "--set", "trials_per_block=2"]
     sizes = sorted(args.sizes)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = Path(args.runs or tempfile.mkdtemp(prefix="fqjax-seeds-scale-"))
+    runs = Path(args.runs) if args.runs else out / "runs"
     rows = []
     for n in sizes:
         kill = args.kill_after if n == sizes[-1] else None

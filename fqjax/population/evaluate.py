@@ -61,11 +61,13 @@ def chunk_rows(n: int, devices, chunk_size: int) -> int:
     return per + padding(per, devices, per)
 
 
-def first_copies(winners, block: int = 4096):
+def first_copies(winners, block: int | None = None):
     """``i32[N, F]``: for each of learner n's F FCSs ``winners`` i32[N, F, rules], the
-    index of the first FCS of that learner equal to it (itself for a first copy)."""
+    index of the first FCS of that learner equal to it (itself for a first copy).
+    ``block``: learners compared at a time (default: 64 MB of booleans)."""
     winners = np.asarray(winners)
     n, f = winners.shape[:2]
+    block = block or max(1, 2 ** 26 // (f * f * max(1, winners.shape[2])))
     out = np.empty((n, f), np.int32)
     for lo in range(0, n, block):       # [block, F, F, rules] booleans at a time
         w = winners[lo:lo + block]
@@ -105,8 +107,8 @@ def pick_by_retest(root, ids, winners, params_b, config, env, devices, chunk_siz
     distinct[rows, cols] = pay[:, 0].mean(-1)
     score = distinct[np.arange(n)[:, None], first]
     j = best_trial(score)
-    total = np.zeros(n, np.int64)
-    np.add.at(total, rows, steps[:, 0].astype(np.int64).sum(-1))
+    per_pair = steps[:, 0].astype(np.int64).sum(-1)      # < 2**53: exact as a float64 sum
+    total = np.bincount(rows, weights=per_pair, minlength=n).astype(np.int64)
     everyone = np.arange(n)
     return winners[everyone, j], score[everyone, j], total
 
