@@ -24,25 +24,26 @@ import time
 from pathlib import Path
 
 
-def _run(cmd, kill_after=None):
-    """Runs ``cmd``; returns (wall s, peak RSS bytes, exit status, killed)."""
+def _run(cmd, log, kill_after=None):
+    """Runs ``cmd`` (its output appended to ``log``: a pipe would fill and stall it);
+    returns (wall s, peak RSS bytes, exit status, killed)."""
     t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    killed = False
-    if kill_after is not None:
-        try:
-            p.wait(timeout=kill_after)
-        except subprocess.TimeoutExpired:
-            p.send_signal(signal.SIGKILL)
-            killed = True
-    _, status, usage = os.wait4(p.pid, 0)
+    with open(log, "a") as sink:
+        p = subprocess.Popen(cmd, stdout=sink, stderr=subprocess.STDOUT)
+        killed = False
+        if kill_after is not None:
+            try:
+                p.wait(timeout=kill_after)
+            except subprocess.TimeoutExpired:
+                p.send_signal(signal.SIGKILL)
+                killed = True
+        _, status, usage = os.wait4(p.pid, 0)
+        p.returncode = os.waitstatus_to_exitcode(status)
     wall = time.perf_counter() - t0
-    err = p.stderr.read()
-    p.stderr.close()
-    code = os.waitstatus_to_exitcode(status)
-    if code != 0 and not killed:
-        raise SystemExit(f"{' '.join(cmd)} failed ({code}):\n{err[-3000:]}")
-    return wall, usage.ru_maxrss * 1024, code, killed   # ru_maxrss: KiB on Linux
+    if p.returncode != 0 and not killed:
+        tail = Path(log).read_text()[-3000:]
+        raise SystemExit(f"{' '.join(cmd)} failed ({p.returncode}):\n{tail}")
+    return wall, usage.ru_maxrss * 1024, p.returncode, killed   # ru_maxrss: KiB on Linux
 
 
 def _learner_rows(folder):
@@ -53,11 +54,13 @@ def study(n, folder, env, extra, kill_after=None):
     """One study of ``n`` learners in ``folder``; a dict of what it cost."""
     cmd = [sys.executable, "-m", "fqjax", "seeds", "--env", env, "--learners", str(n),
            "--out", str(folder), "--report", *extra]
-    wall, peak, _, killed = _run(cmd, kill_after)
+    log = Path(folder).with_suffix(".log")
+    Path(folder).parent.mkdir(parents=True, exist_ok=True)
+    wall, peak, _, killed = _run(cmd, log, kill_after)
     row = {"learners": n, "wall_s": round(wall, 1), "peak_rss_bytes": peak}
     if killed:
         done = len(list((Path(folder) / "chunks").glob("*.csv")))
-        wall2, peak2, _, _ = _run(cmd)
+        wall2, peak2, _, _ = _run(cmd, log)
         row.update(killed_after_s=kill_after, chunks_done_at_kill=done,
                    resumed_wall_s=round(wall2, 1), wall_s=round(wall + wall2, 1),
                    peak_rss_bytes=max(peak, peak2))
